@@ -1,0 +1,150 @@
+"""`make demo`: a noisy bundled CMU take, cleaned headless, written out with a before/after picture.
+
+Until the trained ELD model ships (issues 3 and 6), the cleanup run here is the geometric stage
+of the add-on's pipeline alone: bone lengths enforced from the rest pose, then rotations and root
+location solved back from the joint positions. The model's denoising slots in before that stage.
+
+Steps: read the bundled take (02_01, walking), corrupt it with 1 cm Gaussian jitter on every joint
+(seeded), write that noisy take as BVH, clean it, write the cleaned BVH, re-import the cleaned
+file with Blender's own BVH importer (headless bpy) and measure its RMSE against the clean take.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from eld_blender.core.bvh import read_bvh, write_bvh
+from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
+from eld_blender.core.corruption import add_jitter_cm
+from eld_blender.core.geometry import project_bone_lengths, rotations_to_mode, solve_pose
+from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS, skeleton_model_positions
+from eld_blender.core.metrics import accel_error, ble_cm, rmse_cm
+from eld_blender.core.normalize import rest_bone_lengths
+from eld_blender.core.skeleton import Motion, local_transforms, rest_positions
+
+REPO = Path(__file__).resolve().parents[1]
+BUNDLED_TAKE = REPO / "tests" / "data" / "02_01.bvh.gz"
+OUT = REPO / "out"
+
+
+def motion_from_pose(template: Motion, rotations: np.ndarray, translations: np.ndarray) -> Motion:
+    """A take with ``template``'s skeleton and channels set from local rotations and translations."""
+    skel = template.skeleton
+    channels = template.channels.copy()
+    for j in range(skel.n_joints):
+        cols = skel.rotation_channels[j]
+        if (cols >= 0).any():
+            reference = np.unwrap(np.deg2rad(template.channels[:, cols]), axis=0)
+            angles = rotations_to_mode(rotations[:, j], skel.rotation_orders[j], reference)
+            channels[:, cols[cols >= 0]] = np.rad2deg(angles[:, cols >= 0])
+        pos = skel.position_channels[j]
+        if (pos >= 0).any():  # position channels replace the offset
+            channels[:, pos[pos >= 0]] = (translations[:, j] + skel.offsets[j])[:, pos >= 0]
+    return Motion(skel, channels, template.frame_time_s, template.source)
+
+
+def take_positions(motion: Motion) -> np.ndarray:
+    translations, rotations = local_transforms(motion)
+    return skeleton_model_positions(motion.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
+
+
+def clean(noisy: Motion, rest_lengths: np.ndarray) -> Motion:
+    translations, rotations = local_transforms(noisy)
+    positions = skeleton_model_positions(noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
+    projected = project_bone_lengths(positions, rest_lengths)
+    resolved = CMU_BVH_JOINT_MAP.resolve(noisy.skeleton.joint_names)
+    new_rot, new_trans = solve_pose(noisy.skeleton, rotations, translations, projected, resolved)
+    return motion_from_pose(noisy, new_rot, new_trans)
+
+
+def blender_joint_positions(path: Path, n_frames: int) -> np.ndarray:
+    """Import a BVH with Blender's own importer, headless, and read its joints per frame (cm, BVH axes)."""
+    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="eld_demo_user_"))
+    import bpy
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True)
+    armature = bpy.context.object
+    heads, tails = [], []
+    for frame in range(n_frames):
+        bpy.context.scene.frame_set(bpy.context.scene.frame_start + frame)
+        heads.append([tuple(b.head) for b in armature.pose.bones])
+        tails.append([tuple(b.tail) for b in armature.pose.bones])
+    to_bvh = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # Blender Z up -> BVH Y up
+    names = [b.name for b in armature.pose.bones]
+    resolved = CMU_BVH_JOINT_MAP.resolve(names)
+    return resolved.gather(np.array(heads) @ to_bvh.T, np.array(tails) @ to_bvh.T)
+
+
+def picture(truth, noisy, cleaned, fps, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.arange(len(truth)) / fps
+    joint = MODEL_JOINTS.index("lHand")
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7), constrained_layout=True)
+    ax = axes[0]
+    ax.plot(t, noisy[:, joint, 1], color="tab:red", lw=0.8, alpha=0.7, label="noisy input")
+    ax.plot(t, cleaned[:, joint, 1], color="tab:blue", lw=1.2, label="cleaned")
+    ax.plot(t, truth[:, joint, 1], color="black", lw=1.0, ls="--", label="clean take")
+    ax.set(title="Left wrist height, 02_01 walk", xlabel="time (s)", ylabel="height (cm)")
+    ax.legend(loc="upper right")
+    ax = axes[1]
+    per_frame = lambda x: np.sqrt(np.mean((x - truth) ** 2, axis=(1, 2)))  # noqa: E731
+    ax.plot(t, per_frame(noisy), color="tab:red", lw=0.8, label="noisy input")
+    ax.plot(t, per_frame(cleaned), color="tab:blue", lw=1.2, label="cleaned")
+    ax.set(title="RMSE per frame against the clean take", xlabel="time (s)", ylabel="RMSE (cm)")
+    ax.legend(loc="upper right")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> int:
+    OUT.mkdir(exist_ok=True)
+    clean_take = read_bvh(BUNDLED_TAKE).frames(CMU_LEAD_IN_FRAMES)
+    truth = take_positions(clean_take)
+    rest_lengths = rest_bone_lengths(
+        skeleton_model_positions(
+            clean_take.skeleton,
+            np.broadcast_to(np.eye(3), (1, clean_take.skeleton.n_joints, 3, 3)),
+            None,
+            CMU_BVH_JOINT_MAP,
+        )[0]
+    )
+    assert np.allclose(rest_positions(clean_take.skeleton)[0], clean_take.skeleton.offsets[0])
+
+    # The noisy take: the clean take's joints jittered by 1 cm, solved into a BVH take of its own.
+    jittered = add_jitter_cm(truth, 1.0, np.random.default_rng(2024))
+    translations, rotations = local_transforms(clean_take)
+    resolved = CMU_BVH_JOINT_MAP.resolve(clean_take.skeleton.joint_names)
+    noisy_take = motion_from_pose(
+        clean_take, *solve_pose(clean_take.skeleton, rotations, translations, jittered, resolved)
+    )
+    write_bvh(noisy_take, OUT / "02_01_noisy.bvh")
+
+    cleaned_take = clean(read_bvh(OUT / "02_01_noisy.bvh"), rest_lengths)
+    write_bvh(cleaned_take, OUT / "02_01_cleaned.bvh")
+
+    noisy = take_positions(noisy_take)
+    in_blender = blender_joint_positions(OUT / "02_01_cleaned.bvh", clean_take.n_frames)
+    picture(truth, noisy, in_blender, clean_take.fps, OUT / "02_01_before_after.png")
+
+    fps = clean_take.fps
+    print(f"take: {BUNDLED_TAKE.name}, {clean_take.n_frames} frames at {fps:.0f} fps, {len(MODEL_JOINTS)} joints")
+    print("cleanup: bone lengths from the rest pose + pose solve (the ELD model is not shipped yet)")
+    print(f"{'':12s} {'RMSE cm':>8s} {'BLE cm':>8s} {'accel m/s2':>11s}")
+    for label, pos in (("noisy", noisy), ("cleaned", in_blender)):
+        print(f"{label:12s} {rmse_cm(pos, truth):8.3f} {ble_cm(pos, truth):8.3f} {accel_error(pos, truth, fps):11.1f}")
+    print(f"wrote {OUT / '02_01_noisy.bvh'}, {OUT / '02_01_cleaned.bvh'}, {OUT / '02_01_before_after.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

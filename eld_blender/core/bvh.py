@@ -1,0 +1,204 @@
+"""BVH reader (plain or gzip, LF or CRLF) into a :class:`Skeleton` and :class:`Motion`.
+
+A small reader of our own rather than a PyPI one: it must run inside Blender, which bundles
+numpy only, and it parses the MOTION block in one vectorised step.
+"""
+
+from __future__ import annotations
+
+import gzip
+import os
+
+import numpy as np
+
+from .skeleton import Motion, Skeleton, default_tail_offsets
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+class BVHError(ValueError):
+    """The file is not a BVH take this reader understands."""
+
+
+def read_bvh_text(path: str | os.PathLike) -> str:
+    path = os.fspath(path)
+    opener = gzip.open if path.endswith(".gz") else open
+    try:
+        with opener(path, "rt", encoding="utf-8", errors="replace", newline=None) as handle:
+            return handle.read()
+    except (OSError, EOFError) as exc:  # gzip raises EOFError on a truncated stream
+        raise BVHError(f"cannot read {path}: {exc}") from exc
+
+
+def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Motion:
+    """Parse BVH text. ``drop_first_frame`` drops frame 0 (the CMU conversion's added T-pose)."""
+    head, sep, motion_text = text.partition("MOTION")
+    if not sep:
+        raise BVHError(f"{source or 'BVH'}: no MOTION section")
+    tokens = head.split()
+    if not tokens or tokens[0] != "HIERARCHY":
+        raise BVHError(f"{source or 'BVH'}: does not start with HIERARCHY")
+
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[list[float]] = []
+    orders: list[str] = []
+    rot_cols: list[list[int]] = []
+    pos_cols: list[list[int]] = []
+    channel_names: list[str] = []
+    end_sites: dict[int, list[float]] = {}
+    stack: list[int] = []
+    pending_end = False
+    i = 1
+    try:
+        while i < len(tokens):
+            tok = tokens[i]
+            if tok in ("ROOT", "JOINT"):
+                name = tokens[i + 1]
+                base, n = name, 1
+                while name in names:  # duplicate names exist in the wild; Blender suffixes .001 too
+                    name, n = f"{base}.{n:03d}", n + 1
+                names.append(name)
+                parents.append(stack[-1] if stack else -1)
+                i += 2
+            elif tok == "End":
+                pending_end = True
+                i += 2  # "End Site"
+            elif tok == "{":
+                stack.append(-2 if pending_end else len(names) - 1)
+                i += 1
+            elif tok == "}":
+                stack.pop()
+                pending_end = False
+                i += 1
+            elif tok == "OFFSET":
+                vec = [float(v) for v in tokens[i + 1 : i + 4]]
+                if pending_end:
+                    end_sites[[s for s in stack if s >= 0][-1]] = vec
+                else:
+                    offsets.append(vec)
+                i += 4
+            elif tok == "CHANNELS":
+                count = int(tokens[i + 1])
+                joint = len(names) - 1
+                rot, pos, order = [-1, -1, -1], [-1, -1, -1], ""
+                for name in tokens[i + 2 : i + 2 + count]:
+                    low = name.lower()
+                    axis = _AXES[low[0]]
+                    col = len(channel_names)
+                    if low.endswith("rotation"):
+                        rot[axis] = col
+                        order += low[0].upper()
+                    elif low.endswith("position"):
+                        pos[axis] = col
+                    else:
+                        raise BVHError(f"{source}: unknown channel {name}")
+                    channel_names.append(f"{names[joint]}:{name}")
+                rot_cols.append(rot)
+                pos_cols.append(pos)
+                # BVH lists rotations outermost first; Blender's order names the first applied.
+                orders.append(order[::-1] if len(order) == 3 else "XYZ")
+                i += 2 + count
+            else:
+                raise BVHError(f"{source}: unexpected token {tok!r} in HIERARCHY")
+        if stack:
+            raise BVHError(f"{source}: unbalanced braces in HIERARCHY")
+    except (IndexError, KeyError) as exc:
+        raise BVHError(f"{source or 'BVH'}: malformed HIERARCHY ({exc})") from exc
+    # A joint without a CHANNELS line animates nothing.
+    while len(rot_cols) < len(names):
+        rot_cols.append([-1, -1, -1])
+        pos_cols.append([-1, -1, -1])
+        orders.append("XYZ")
+
+    lines = motion_text.strip().split("\n")
+    try:
+        n_frames = int(lines[0].split(":")[1])
+        frame_time = float(lines[1].split(":")[1])
+    except (IndexError, ValueError) as exc:
+        raise BVHError(f"{source or 'BVH'}: bad Frames/Frame Time header") from exc
+    n_channels = len(channel_names)
+    try:
+        values = np.array(" ".join(lines[2:]).split(), dtype=np.float64)
+    except ValueError as exc:
+        raise BVHError(f"{source or 'BVH'}: non-numeric value in MOTION") from exc
+    if values.size != n_frames * n_channels:
+        raise BVHError(
+            f"{source or 'BVH'}: MOTION holds {values.size} values, expected {n_frames} frames x {n_channels} channels"
+        )
+    if not np.all(np.isfinite(values)):
+        raise BVHError(f"{source or 'BVH'}: MOTION holds NaN or infinite values")
+    if frame_time <= 0:
+        raise BVHError(f"{source or 'BVH'}: Frame Time must be positive")
+    channels = values.reshape(n_frames, n_channels)
+
+    parents_arr = np.array(parents, dtype=np.int64)
+    offsets_arr = np.array(offsets, dtype=np.float64).reshape(-1, 3)
+    tails = default_tail_offsets(parents_arr, offsets_arr)
+    for joint, vec in end_sites.items():
+        tails[joint] = vec if np.linalg.norm(vec) > 1e-3 else np.add(vec, [0.0, 0.1, 0.0])
+    skeleton = Skeleton(
+        joint_names=tuple(names),
+        parents=parents_arr,
+        offsets=offsets_arr,
+        rest_rotations=np.broadcast_to(np.eye(3), (len(names), 3, 3)).copy(),
+        rotation_orders=tuple(orders),
+        rotation_channels=np.array(rot_cols, dtype=np.int64),
+        position_channels=np.array(pos_cols, dtype=np.int64),
+        channel_names=tuple(channel_names),
+        tail_offsets=tails,
+    )
+    if drop_first_frame:
+        channels = channels[1:]
+    return Motion(skeleton, channels.copy(), frame_time, source)
+
+
+def read_bvh(path: str | os.PathLike, drop_first_frame: bool = False) -> Motion:
+    """Read a .bvh or .bvh.gz file."""
+    return parse_bvh(read_bvh_text(path), source=os.fspath(path), drop_first_frame=drop_first_frame)
+
+
+def format_bvh(motion: Motion, precision: int = 6) -> str:
+    """BVH text of a take read by :func:`parse_bvh` (same hierarchy, channel order and end sites)."""
+    skel = motion.skeleton
+    children: dict[int, list[int]] = {}
+    for j, p in enumerate(skel.parents):
+        children.setdefault(int(p), []).append(j)
+    labels = [label.split(":", 1) for label in skel.channel_names]
+    lines = ["HIERARCHY"]
+
+    def emit(j: int, depth: int) -> None:
+        pad = "  " * depth
+        lines.append(f"{pad}{'ROOT' if skel.parents[j] < 0 else 'JOINT'} {skel.joint_names[j]}")
+        lines.append(f"{pad}{{")
+        lines.append(f"{pad}  OFFSET " + " ".join(f"{v:.{precision}g}" for v in skel.offsets[j]))
+        names = [name for joint, name in labels if joint == skel.joint_names[j]]
+        if names:
+            lines.append(f"{pad}  CHANNELS {len(names)} " + " ".join(names))
+        kids = children.get(j, [])
+        for k in kids:
+            emit(k, depth + 1)
+        if not kids:
+            lines.append(f"{pad}  End Site")
+            lines.append(f"{pad}  {{")
+            lines.append(f"{pad}    OFFSET " + " ".join(f"{v:.{precision}g}" for v in skel.tail_offsets[j]))
+            lines.append(f"{pad}  }}")
+        lines.append(f"{pad}}}")
+
+    for root in children.get(-1, []):
+        emit(root, 0)
+    lines += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {motion.frame_time_s:.8f}"]
+    rows = np.char.mod(f"%.{precision}f", motion.channels)
+    lines += [" ".join(row) for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
+    """Write a take as BVH (gzip when the name ends in .gz), through a temporary name and a rename."""
+    path = os.fspath(path)
+    text = format_bvh(motion)
+    temp = f"{path}.part"
+    opener = gzip.open if path.endswith(".gz") else open
+    with opener(temp, "wt", encoding="utf-8", newline="\n") as handle:
+        handle.write(text)
+    os.replace(temp, path)

@@ -1,0 +1,128 @@
+"""The paper's corruption protocol, and realistic corruptions beyond it (pure numpy, seeded).
+
+Every function takes a ``numpy.random.Generator``: the same seed gives the same corruption.
+
+* Jitter at an SNR in dB (paper section 3.3): the signal power of each root-relative coordinate
+  channel (joint x/y/z minus the root's) is its mean square over each 120-frame segment; the
+  Gaussian noise of that channel and segment has power ``P / 10**(snr_db / 10)``. The root's own
+  channels have zero root-relative power and get no noise.
+* Missing joints (paper section 4.3): a joint's 3 coordinates missing for a contiguous gap of
+  ``gap_frames`` inside every 120-frame segment.
+* Beyond the paper: jitter of a fixed sigma in cm, single-frame spikes (pops), random
+  occlusion gaps on random joints.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from .jointset import ROOT_JOINT
+
+SEGMENT_FRAMES = 120
+
+
+def _segment_ids(n_frames: int, segment_frames: int) -> npt.NDArray[np.int64]:
+    return np.arange(n_frames) // segment_frames
+
+
+def snr_sigma_cm(
+    joint_positions: npt.NDArray, snr_db: float, segment_frames: int = SEGMENT_FRAMES, root_joint: int = ROOT_JOINT
+) -> npt.NDArray[np.float64]:
+    """Noise sigma (cm) per frame and coordinate, (frames, joints, 3), for jitter at ``snr_db``."""
+    relative = joint_positions - joint_positions[:, root_joint : root_joint + 1]
+    seg = _segment_ids(len(joint_positions), segment_frames)
+    counts = np.bincount(seg)
+    flat = (relative**2).reshape(len(relative), -1)
+    power = np.zeros((len(counts), flat.shape[1]))
+    np.add.at(power, seg, flat)
+    power /= counts[:, None]
+    sigma = np.sqrt(power / 10.0 ** (snr_db / 10.0))
+    return sigma[seg].reshape(joint_positions.shape)
+
+
+def add_jitter_snr(
+    joint_positions: npt.NDArray,
+    snr_db: float,
+    rng: np.random.Generator,
+    segment_frames: int = SEGMENT_FRAMES,
+    root_joint: int = ROOT_JOINT,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Gaussian jitter at ``snr_db``: (noisy positions, sigma per frame and coordinate in cm)."""
+    sigma = snr_sigma_cm(joint_positions, snr_db, segment_frames, root_joint)
+    return joint_positions + rng.standard_normal(joint_positions.shape) * sigma, sigma
+
+
+def add_jitter_cm(joint_positions: npt.NDArray, sigma_cm: float, rng: np.random.Generator) -> npt.NDArray[np.float64]:
+    """Gaussian jitter of a fixed ``sigma_cm`` on every coordinate, the root included."""
+    return joint_positions + rng.standard_normal(joint_positions.shape) * sigma_cm
+
+
+def gap_mask(
+    n_frames: int,
+    n_joints: int,
+    joint: int,
+    gap_frames: int,
+    rng: np.random.Generator,
+    segment_frames: int = SEGMENT_FRAMES,
+) -> npt.NDArray[np.bool_]:
+    """(frames, joints) missing mask: ``joint`` missing for ``gap_frames`` contiguous frames at a
+    random place inside every segment (a last, shorter segment gets a gap clipped to its length)."""
+    if not 0 < gap_frames <= segment_frames:
+        raise ValueError(f"gap_frames must be in 1..{segment_frames}")
+    mask = np.zeros((n_frames, n_joints), dtype=bool)
+    seg_starts = np.arange(0, n_frames, segment_frames)
+    offsets = rng.integers(0, segment_frames - gap_frames + 1, size=len(seg_starts))
+    frames = (seg_starts + offsets)[:, None] + np.arange(gap_frames)[None, :]
+    seg_end = np.minimum(seg_starts + segment_frames, n_frames)[:, None]
+    frames = np.where(frames < seg_end, frames, -1)
+    mask[frames[frames >= 0], joint] = True
+    return mask
+
+
+def random_occlusion_mask(
+    n_frames: int,
+    n_joints: int,
+    rng: np.random.Generator,
+    gaps_per_joint_per_1000_frames: float = 2.0,
+    min_frames: int = 5,
+    max_frames: int = 60,
+    joints: npt.NDArray[np.int64] | None = None,
+) -> npt.NDArray[np.bool_]:
+    """(frames, joints) missing mask of random occlusion gaps on random joints (never the root by default)."""
+    candidates = np.arange(1, n_joints) if joints is None else np.asarray(joints)
+    n_gaps = rng.poisson(gaps_per_joint_per_1000_frames * len(candidates) * n_frames / 1000.0)
+    mask = np.zeros((n_frames, n_joints), dtype=bool)
+    if n_gaps == 0:
+        return mask
+    which = rng.choice(candidates, size=n_gaps)
+    lengths = rng.integers(min_frames, max_frames + 1, size=n_gaps)
+    starts = rng.integers(0, max(1, n_frames - min_frames), size=n_gaps)
+    offsets = np.arange(max_frames)[None, :]
+    frames = starts[:, None] + offsets
+    keep = (offsets < lengths[:, None]) & (frames < n_frames)
+    mask[frames[keep], np.broadcast_to(which[:, None], frames.shape)[keep]] = True
+    return mask
+
+
+def add_spikes(
+    joint_positions: npt.NDArray,
+    rng: np.random.Generator,
+    rate: float = 0.002,
+    magnitude_cm: float = 15.0,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Single-frame pops: each (frame, joint) is hit with probability ``rate`` by an offset of
+    random direction and a length between half and all of ``magnitude_cm``. Returns (positions, spike mask)."""
+    n_frames, n_joints = joint_positions.shape[:2]
+    spikes = rng.random((n_frames, n_joints)) < rate
+    direction = rng.standard_normal((n_frames, n_joints, 3))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    length = magnitude_cm * rng.uniform(0.5, 1.0, size=(n_frames, n_joints, 1))
+    return joint_positions + np.where(spikes[..., None], direction * length, 0.0), spikes
+
+
+def apply_missing(
+    joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool_], fill: float = np.nan
+) -> npt.NDArray[np.float64]:
+    """Positions with the masked joints' coordinates replaced by ``fill`` (NaN; the paper's M ⊙ X uses 0)."""
+    return np.where(missing_mask[..., None], fill, joint_positions)

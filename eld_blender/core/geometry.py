@@ -1,0 +1,186 @@
+"""Geometry the add-on needs, vectorised over frames (pure numpy).
+
+* :func:`project_bone_lengths` puts each joint back at its rest distance from its parent.
+* :func:`solve_pose` turns cleaned joint positions back into bone rotations and a root location,
+  starting from the original pose so that what positions cannot say (a bone's twist about its
+  own axis, bones that no model joint pins down) stays as it was.
+* :func:`rotations_to_mode` writes local rotations as quaternions or any Euler order, continuous
+  with the original curves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from .jointset import MODEL_PARENTS, ResolvedJointMap
+from .rotations import (
+    axis_angle_to_matrix,
+    euler_to_matrix,
+    matrix_to_euler,
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+    rotation_between,
+)
+from .skeleton import Skeleton, forward_kinematics, tail_positions
+
+
+def project_bone_lengths(
+    joint_positions: npt.NDArray,  # (frames, joints, 3)
+    rest_lengths: npt.NDArray,  # (joints,) distance to the parent, cm
+    parents: npt.NDArray[np.int64] = MODEL_PARENTS,
+) -> npt.NDArray[np.float64]:
+    """Move each child joint onto the sphere of its rest length around its (already moved) parent,
+    in hierarchy order. A joint sitting exactly on its parent, or missing (NaN), stays where it is."""
+    out = np.array(joint_positions, dtype=np.float64, copy=True)
+    for j in range(out.shape[1]):
+        p = parents[j]
+        if p < 0 or not np.isfinite(rest_lengths[j]):
+            continue
+        direction = joint_positions[:, j] - out[:, p]
+        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+        usable = norm > 1e-9  # False for NaN and for a joint sitting on its parent
+        unit = direction / np.where(usable, norm, 1.0)
+        out[:, j] = np.where(usable, out[:, p] + unit * rest_lengths[j], joint_positions[:, j])
+    return out
+
+
+def _controlled_targets(skeleton: Skeleton, head_target_of: dict[int, list[int]]) -> dict[int, list[int]]:
+    """For each joint, the joints whose head targets its rotation aims: the nearest targeted joints below it."""
+    children: dict[int, list[int]] = {}
+    for j, p in enumerate(skeleton.parents):
+        children.setdefault(int(p), []).append(j)
+    controlled: dict[int, list[int]] = {}
+    for j in range(skeleton.n_joints):
+        found, stack = [], list(children.get(j, []))
+        while stack:
+            k = stack.pop()
+            if k in head_target_of:
+                found.append(k)
+            else:
+                stack.extend(children.get(k, []))
+        controlled[j] = sorted(found)
+    return controlled
+
+
+def solve_pose(
+    skeleton: Skeleton,
+    rotations: npt.NDArray,  # (frames, joints, 3, 3) original local rotations
+    translations: npt.NDArray,  # (frames, joints, 3) original local translations
+    target_positions: npt.NDArray,  # (frames, model joints, 3) cleaned positions, NaN = leave free
+    joint_map: ResolvedJointMap,
+    root_matrix: npt.NDArray | None = None,  # (4, 4) object matrix the positions are given in
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Local rotations and translations that put the mapped bone points on ``target_positions``.
+
+    Each joint whose head is mapped (and the root) is turned, in hierarchy order, so that the
+    vectors to the next mapped points below it (its own mapped tail, and the heads of the nearest
+    mapped descendants, reached through unmapped bones at their original local rotation) point at
+    their targets: first the smallest rotation that aims the longest of them, then a twist about
+    it that best fits the others. With one target, the original twist is kept. The root's
+    translation puts it on its target. Joints not mapped keep their original local transforms.
+    """
+    n_frames, n_joints = rotations.shape[:2]
+    rotations = np.asarray(rotations, dtype=np.float64)
+    translations = np.array(translations, dtype=np.float64, copy=True)
+    targets = np.asarray(target_positions, dtype=np.float64)
+    if root_matrix is not None:  # work in armature space: scale, rotation and offset of the object undone
+        inverse = np.linalg.inv(np.asarray(root_matrix, dtype=np.float64))
+        targets = targets @ inverse[:3, :3].T + inverse[:3, 3]
+
+    orig_pos, orig_rot = forward_kinematics(skeleton, rotations, translations)
+    orig_tails = tail_positions(skeleton, orig_pos, orig_rot)
+
+    head_target_of: dict[int, list[int]] = {}
+    tail_target_of: dict[int, list[int]] = {}
+    for m, bone in enumerate(joint_map.bone_index):
+        if bone < 0:
+            continue
+        (tail_target_of if joint_map.use_tail[m] else head_target_of).setdefault(int(bone), []).append(m)
+    controlled = _controlled_targets(skeleton, head_target_of)
+
+    new_rot = rotations.copy()
+    world_rot = np.empty_like(orig_rot)
+    world_pos = np.empty_like(orig_pos)
+    for j in range(n_joints):
+        p = skeleton.parents[j]
+        if p < 0:
+            parent_rot = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
+            parent_pos = np.zeros((n_frames, 3))
+            if j in head_target_of:  # root location onto its target, where the target is known
+                wanted_root = targets[:, head_target_of[j][0]] - skeleton.offsets[j]
+                solved = np.einsum("ji,fj->fi", skeleton.rest_rotations[j], wanted_root)
+                translations[:, j] = np.where(np.isfinite(solved), solved, translations[:, j])
+        else:
+            parent_rot, parent_pos = world_rot[:, p], world_pos[:, p]
+        base_rot = parent_rot @ skeleton.rest_rotations[j]
+        local_offset = skeleton.offsets[j] + np.einsum("ij,fj->fi", skeleton.rest_rotations[j], translations[:, j])
+        world_pos[:, j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local_offset)
+        start = base_rot @ rotations[:, j]
+        world_rot[:, j] = start
+        if j not in head_target_of and j not in tail_target_of and p >= 0:
+            continue  # an unmapped bone keeps its original local rotation
+
+        # Vectors, in the joint's own frame, to the points this joint aims (from the original pose).
+        inv_orig = np.swapaxes(orig_rot[:, j], -1, -2)
+        own, goal = [], []
+        for m in tail_target_of.get(j, []):
+            own.append(np.einsum("fij,fj->fi", inv_orig, orig_tails[:, j] - orig_pos[:, j]))
+            goal.append(targets[:, m])
+        for k in controlled[j]:
+            for m in head_target_of[k]:
+                own.append(np.einsum("fij,fj->fi", inv_orig, orig_pos[:, k] - orig_pos[:, j]))
+                goal.append(targets[:, m])
+        if not own:
+            continue
+        current = np.einsum("fij,kfj->kfi", start, np.stack(own))  # (targets, frames, 3)
+        wanted = np.stack(goal) - world_pos[:, j][None]
+        world_rot[:, j] = _aim(current, wanted) @ start
+        new_rot[:, j] = np.swapaxes(base_rot, -1, -2) @ world_rot[:, j]
+    return new_rot, translations
+
+
+def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
+    """(targets, frames, 3) vectors now and wanted -> (frames, 3, 3) rotation: swing, then twist.
+
+    Targets that are NaN in a frame are ignored there; with none valid the rotation is identity.
+    """
+    valid = np.all(np.isfinite(wanted), axis=-1) & (np.linalg.norm(current, axis=-1) > 1e-9)
+    wanted = np.where(valid[..., None], wanted, 0.0)
+    # Primary target per frame: the longest valid one (a stable choice, as lengths are rigid).
+    length = np.where(valid, np.linalg.norm(current, axis=-1), -1.0)
+    primary = np.argmax(length, axis=0)  # (frames,)
+    frames = np.arange(current.shape[1])
+    swing = rotation_between(current[primary, frames], wanted[primary, frames])
+    any_valid = valid.any(axis=0)
+    swing = np.where(any_valid[:, None, None], swing, np.eye(3))
+    if current.shape[0] == 1:
+        return swing
+    axis = wanted[primary, frames]
+    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
+    swung = np.einsum("fij,kfj->kfi", swing, current)
+    p_perp = swung - np.sum(swung * axis, -1, keepdims=True) * axis
+    q_perp = wanted - np.sum(wanted * axis, -1, keepdims=True) * axis
+    others = valid & (np.arange(current.shape[0])[:, None] != primary[None])
+    sin_sum = np.sum(np.where(others, np.sum(np.cross(p_perp, q_perp) * axis, -1), 0.0), axis=0)
+    cos_sum = np.sum(np.where(others, np.sum(p_perp * q_perp, -1), 0.0), axis=0)
+    angle = np.where(np.hypot(sin_sum, cos_sum) > 1e-12, np.arctan2(sin_sum, cos_sum), 0.0)
+    return axis_angle_to_matrix(axis, angle) @ swing
+
+
+def rotations_to_mode(
+    rotations: npt.NDArray,  # (frames, 3, 3) local rotations of one bone
+    mode: str,  # "QUATERNION" or a Blender Euler order such as "XYZ"
+    reference: npt.NDArray | None = None,  # original values in that mode: (frames, 4) or (frames, 3)
+) -> npt.NDArray[np.float64]:
+    """Local rotations in a bone's rotation mode, continuous with ``reference`` (no flips)."""
+    if mode == "QUATERNION":
+        return matrix_to_quaternion(rotations, reference)
+    return matrix_to_euler(rotations, mode, reference)
+
+
+def mode_to_rotations(values: npt.NDArray, mode: str) -> npt.NDArray[np.float64]:
+    """Inverse of :func:`rotations_to_mode`."""
+    if mode == "QUATERNION":
+        return quaternion_to_matrix(values)
+    return euler_to_matrix(values, mode)

@@ -1,0 +1,149 @@
+"""The model's joint set and joint maps from an armature's bones onto it (pure numpy).
+
+The CMU BVH takes (cgspeed "Daz-friendly" conversion) have 43 joints, of which 17 move; fingers,
+eyes, collars and buttocks are constant. The model sees those 17 moving joints plus 5 end points
+that fix the orientation of the leaf segments (head, hands, feet): 22 joints, 66 inputs.
+
+Relation to the paper's 31-joint ASF skeleton (93 inputs): the ASF joint at the start of each bone
+corresponds as listed in :data:`ASF_JOINT_MAP`. The paper's remaining ASF bones (hip joints,
+lowerback start, lowerneck, clavicles, the second hand bone and thumbs, toe ends) carry no separate
+motion in this data, or are within a few cm of a model joint, and are left out.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from .skeleton import Skeleton, forward_kinematics, tail_positions
+
+# name, parent (within the model set), the CMU BVH bone point, the ASF bone point
+_JOINT_TABLE = (
+    ("hip", None, ("hip", "head"), ("root", "head")),
+    ("abdomen", "hip", ("abdomen", "head"), ("upperback", "head")),
+    ("chest", "abdomen", ("chest", "head"), ("thorax", "head")),
+    ("neck", "chest", ("neck", "head"), ("upperneck", "head")),
+    ("head", "neck", ("head", "head"), ("head", "head")),
+    ("head_end", "head", ("head", "tail"), ("head", "tail")),
+    ("rShldr", "chest", ("rShldr", "head"), ("rhumerus", "head")),
+    ("rForeArm", "rShldr", ("rForeArm", "head"), ("rradius", "head")),
+    ("rHand", "rForeArm", ("rHand", "head"), ("rhand", "head")),
+    ("rHand_end", "rHand", ("rHand", "tail"), ("rfingers", "tail")),
+    ("lShldr", "chest", ("lShldr", "head"), ("lhumerus", "head")),
+    ("lForeArm", "lShldr", ("lForeArm", "head"), ("lradius", "head")),
+    ("lHand", "lForeArm", ("lHand", "head"), ("lhand", "head")),
+    ("lHand_end", "lHand", ("lHand", "tail"), ("lfingers", "tail")),
+    ("rThigh", "hip", ("rThigh", "head"), ("rfemur", "head")),
+    ("rShin", "rThigh", ("rShin", "head"), ("rtibia", "head")),
+    ("rFoot", "rShin", ("rFoot", "head"), ("rfoot", "head")),
+    ("rFoot_end", "rFoot", ("rFoot", "tail"), ("rtoes", "head")),
+    ("lThigh", "hip", ("lThigh", "head"), ("lfemur", "head")),
+    ("lShin", "lThigh", ("lShin", "head"), ("ltibia", "head")),
+    ("lFoot", "lShin", ("lFoot", "head"), ("lfoot", "head")),
+    ("lFoot_end", "lFoot", ("lFoot", "tail"), ("ltoes", "head")),
+)
+
+MODEL_JOINTS: tuple[str, ...] = tuple(row[0] for row in _JOINT_TABLE)
+MODEL_PARENTS: npt.NDArray[np.int64] = np.array(
+    [-1 if row[1] is None else MODEL_JOINTS.index(row[1]) for row in _JOINT_TABLE], dtype=np.int64
+)
+ROOT_JOINT = 0
+#: The paper's missing-marker experiment drops the knee: the lShin joint here.
+LEFT_KNEE = MODEL_JOINTS.index("lShin")
+#: The 17 joints that move in the CMU BVH data (the others are end points).
+MOVING_JOINTS: tuple[str, ...] = tuple(n for n in MODEL_JOINTS if not n.endswith("_end"))
+
+BONE_POINT_ENDS = ("head", "tail")
+
+
+@dataclass(frozen=True)
+class BonePoint:
+    """A point of an armature bone: its head (the joint) or its tail."""
+
+    bone: str
+    end: str = "head"
+
+    def __post_init__(self) -> None:
+        if self.end not in BONE_POINT_ENDS:
+            raise ValueError(f"bone point end must be 'head' or 'tail', not {self.end!r}")
+
+
+@dataclass(frozen=True)
+class ResolvedJointMap:
+    """A joint map resolved against one armature's bone list, ready for vectorised gathers."""
+
+    bone_index: npt.NDArray[np.int64]  # (model joints,) bone index, -1 where missing
+    use_tail: npt.NDArray[np.bool_]  # (model joints,)
+    missing: tuple[str, ...]  # model joints with no bone
+    unknown_bones: tuple[str, ...]  # bones the map names that the armature lacks
+
+    @property
+    def mapped(self) -> npt.NDArray[np.bool_]:
+        return self.bone_index >= 0
+
+    def gather(self, heads: npt.NDArray, tails: npt.NDArray) -> npt.NDArray[np.float64]:
+        """(..., bones, 3) heads and tails -> (..., model joints, 3); NaN for missing joints."""
+        safe = np.maximum(self.bone_index, 0)
+        points = np.where(self.use_tail[:, None], tails[..., safe, :], heads[..., safe, :])
+        return np.where(self.mapped[:, None], points, np.nan)
+
+
+@dataclass(frozen=True)
+class JointMap:
+    """Maps model joints onto bone points of an armature. Unmapped model joints are missing;
+    bones the map does not name are left alone."""
+
+    points: dict[str, BonePoint] = field(default_factory=dict)
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        unknown = set(self.points) - set(MODEL_JOINTS)
+        if unknown:
+            raise ValueError(f"not model joints: {sorted(unknown)}")
+
+    def resolve(self, bone_names: tuple[str, ...] | list[str]) -> ResolvedJointMap:
+        index = {name: i for i, name in enumerate(bone_names)}
+        bone_index = -np.ones(len(MODEL_JOINTS), dtype=np.int64)
+        use_tail = np.zeros(len(MODEL_JOINTS), dtype=bool)
+        unknown = []
+        for j, joint in enumerate(MODEL_JOINTS):
+            point = self.points.get(joint)
+            if point is None:
+                continue
+            if point.bone not in index:
+                unknown.append(point.bone)
+                continue
+            bone_index[j] = index[point.bone]
+            use_tail[j] = point.end == "tail"
+        missing = tuple(MODEL_JOINTS[j] for j in np.flatnonzero(bone_index < 0))
+        return ResolvedJointMap(bone_index, use_tail, missing, tuple(unknown))
+
+    def to_json(self) -> str:
+        return json.dumps({"name": self.name, "points": {k: [v.bone, v.end] for k, v in self.points.items()}})
+
+    @classmethod
+    def from_json(cls, text: str) -> JointMap:
+        data = json.loads(text)
+        return cls({k: BonePoint(*v) for k, v in data["points"].items()}, name=data.get("name", "custom"))
+
+
+CMU_BVH_JOINT_MAP = JointMap({row[0]: BonePoint(*row[2]) for row in _JOINT_TABLE}, name="cmu_bvh")
+ASF_JOINT_MAP = JointMap({row[0]: BonePoint(*row[3]) for row in _JOINT_TABLE}, name="cmu_asf")
+
+
+def skeleton_model_positions(
+    skeleton: Skeleton, rotations: npt.NDArray, translations: npt.NDArray | None, joint_map: JointMap
+) -> npt.NDArray[np.float64]:
+    """Model-joint world positions (frames, 22, 3) of a posed skeleton; NaN for unmapped joints."""
+    positions, world_rot = forward_kinematics(skeleton, rotations, translations)
+    tails = tail_positions(skeleton, positions, world_rot)
+    return joint_map.resolve(skeleton.joint_names).gather(positions, tails)
+
+
+def rest_model_positions(skeleton: Skeleton, joint_map: JointMap) -> npt.NDArray[np.float64]:
+    """Model-joint positions (22, 3) in the skeleton's rest pose."""
+    eye = np.broadcast_to(np.eye(3), (1, skeleton.n_joints, 3, 3))
+    return skeleton_model_positions(skeleton, eye, None, joint_map)[0]

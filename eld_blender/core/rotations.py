@@ -1,0 +1,193 @@
+"""Rotation conversions, vectorised over any leading axes (pure numpy).
+
+Conventions follow Blender: an Euler order ``"XYZ"`` means the X rotation is applied first,
+so ``R = R_z @ R_y @ R_x``; the angle array always holds ``(x, y, z)`` in that slot order,
+whatever the order. Quaternions are ``(w, x, y, z)``. Matrices act on column vectors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+_AXIS_INDEX = {"X": 0, "Y": 1, "Z": 2}
+
+FloatArray = npt.NDArray[np.floating]
+
+
+def axis_rotation(axis: int, angles: FloatArray) -> FloatArray:
+    """Rotation matrices about one coordinate axis. ``angles`` (...,) in radians -> (..., 3, 3)."""
+    angles = np.asarray(angles, dtype=np.float64)
+    c, s = np.cos(angles), np.sin(angles)
+    out = np.zeros(angles.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    out[..., axis, axis] = 1.0
+    out[..., i, i] = c
+    out[..., j, j] = c
+    out[..., i, j] = -s
+    out[..., j, i] = s
+    return out
+
+
+def euler_to_matrix(angles: FloatArray, order: str) -> FloatArray:
+    """(..., 3) Euler angles (x, y, z) in radians -> (..., 3, 3), first axis of ``order`` applied first."""
+    angles = np.asarray(angles, dtype=np.float64)
+    result = None
+    for letter in order:
+        axis = _AXIS_INDEX[letter]
+        r = axis_rotation(axis, angles[..., axis])
+        result = r if result is None else r @ result
+    return result
+
+
+def _order_parity(order: str) -> tuple[int, int, int, float]:
+    i, j, k = (_AXIS_INDEX[c] for c in order)
+    parity = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
+    return i, j, k, parity
+
+
+def matrix_to_euler(matrices: FloatArray, order: str, reference: FloatArray | None = None) -> FloatArray:
+    """(..., 3, 3) rotation matrices -> (..., 3) Euler angles (x, y, z) in radians.
+
+    Without ``reference`` the principal solution is returned (middle angle in [-pi/2, pi/2]).
+    With ``reference`` (same shape as the result), each frame gets whichever of the two equivalent
+    solutions, shifted by whole turns, lies closest to the reference: this keeps curves free of
+    flips and 360-degree jumps, as Blender's ``to_euler(order, compat)`` does.
+    """
+    m = np.asarray(matrices, dtype=np.float64)
+    i, j, k, parity = _order_parity(order)
+    sin_b = np.clip(-parity * m[..., k, i], -1.0, 1.0)
+    b = np.arcsin(sin_b)
+    cos_b = np.sqrt(np.maximum(0.0, 1.0 - sin_b * sin_b))
+    regular = cos_b > 1e-9
+    a = np.where(regular, np.arctan2(parity * m[..., k, j], m[..., k, k]), 0.0)
+    c = np.where(
+        regular,
+        np.arctan2(parity * m[..., j, i], m[..., i, i]),
+        # gimbal lock: put the whole remaining rotation into the last angle
+        np.arctan2(-parity * m[..., i, j], m[..., j, j]),
+    )
+    first = np.empty(m.shape[:-2] + (3,))
+    first[..., i], first[..., j], first[..., k] = a, b, c
+    if reference is None:
+        return first
+    second = np.empty_like(first)
+    second[..., i], second[..., j], second[..., k] = a + np.pi, np.pi - b, c + np.pi
+    reference = np.asarray(reference, dtype=np.float64)
+    candidates = []
+    for sol in (first, second):
+        sol = sol + 2.0 * np.pi * np.round((reference - sol) / (2.0 * np.pi))
+        candidates.append(sol)
+    dist0 = np.sum((candidates[0] - reference) ** 2, axis=-1, keepdims=True)
+    dist1 = np.sum((candidates[1] - reference) ** 2, axis=-1, keepdims=True)
+    return np.where(dist1 < dist0, candidates[1], candidates[0])
+
+
+def quaternion_to_matrix(quaternions: FloatArray) -> FloatArray:
+    """(..., 4) quaternions (w, x, y, z), normalised here -> (..., 3, 3)."""
+    q = np.asarray(quaternions, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(q.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    out[..., 0, 1] = 2 * (x * y - w * z)
+    out[..., 0, 2] = 2 * (x * z + w * y)
+    out[..., 1, 0] = 2 * (x * y + w * z)
+    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    out[..., 1, 2] = 2 * (y * z - w * x)
+    out[..., 2, 0] = 2 * (x * z - w * y)
+    out[..., 2, 1] = 2 * (y * z + w * x)
+    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def matrix_to_quaternion(matrices: FloatArray, reference: FloatArray | None = None) -> FloatArray:
+    """(..., 3, 3) -> (..., 4) unit quaternions (w, x, y, z).
+
+    The sign is chosen with ``w >= 0``, or, given ``reference`` quaternions, so that each result
+    lies in the same hemisphere as its reference (no sign flips between frames).
+    """
+    m = np.asarray(matrices, dtype=np.float64)
+    trace = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    # Four candidate formulas; pick per element the numerically best (largest denominator).
+    cands = np.stack(
+        [
+            np.stack(
+                [1 + trace, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1
+            ),
+            np.stack(
+                [
+                    m[..., 2, 1] - m[..., 1, 2],
+                    1 + 2 * m[..., 0, 0] - trace,
+                    m[..., 0, 1] + m[..., 1, 0],
+                    m[..., 0, 2] + m[..., 2, 0],
+                ],
+                -1,
+            ),
+            np.stack(
+                [
+                    m[..., 0, 2] - m[..., 2, 0],
+                    m[..., 0, 1] + m[..., 1, 0],
+                    1 + 2 * m[..., 1, 1] - trace,
+                    m[..., 1, 2] + m[..., 2, 1],
+                ],
+                -1,
+            ),
+            np.stack(
+                [
+                    m[..., 1, 0] - m[..., 0, 1],
+                    m[..., 0, 2] + m[..., 2, 0],
+                    m[..., 1, 2] + m[..., 2, 1],
+                    1 + 2 * m[..., 2, 2] - trace,
+                ],
+                -1,
+            ),
+        ],
+        axis=-2,
+    )  # (..., 4 candidates, 4)
+    diag = np.stack([trace, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
+    best = np.argmax(diag, axis=-1)
+    q = np.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    if reference is None:
+        sign = np.where(q[..., :1] < 0, -1.0, 1.0)
+    else:
+        sign = np.where(np.sum(q * np.asarray(reference), axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    return q * sign
+
+
+def rotation_between(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatArray:
+    """Smallest rotation taking each direction in ``from_vectors`` onto ``to_vectors``. (..., 3) -> (..., 3, 3).
+
+    Zero-length inputs give the identity; opposite directions turn about an arbitrary perpendicular axis.
+    """
+    a = np.asarray(from_vectors, dtype=np.float64)
+    b = np.asarray(to_vectors, dtype=np.float64)
+    na = np.linalg.norm(a, axis=-1, keepdims=True)
+    nb = np.linalg.norm(b, axis=-1, keepdims=True)
+    valid = (na[..., 0] > 1e-12) & (nb[..., 0] > 1e-12)
+    a = a / np.where(na > 1e-12, na, 1.0)
+    b = b / np.where(nb > 1e-12, nb, 1.0)
+    cross = np.cross(a, b)
+    dot = np.sum(a * b, axis=-1)
+    # quaternion (1 + dot, cross) normalised is the half-way rotation
+    w = 1.0 + dot
+    opposite = w < 1e-10
+    if np.any(opposite):
+        helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+        perp = np.cross(a, helper)
+        perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
+        cross = np.where(opposite[..., None], perp, cross)
+        w = np.where(opposite, 0.0, w)
+    q = np.concatenate([w[..., None], cross], axis=-1)
+    q = np.where(valid[..., None], q, np.array([1.0, 0.0, 0.0, 0.0]))
+    return quaternion_to_matrix(q)
+
+
+def axis_angle_to_matrix(axes: FloatArray, angles: FloatArray) -> FloatArray:
+    """Rodrigues: unit ``axes`` (..., 3) and ``angles`` (...,) in radians -> (..., 3, 3)."""
+    axes = np.asarray(axes, dtype=np.float64)
+    half = 0.5 * np.asarray(angles, dtype=np.float64)
+    q = np.concatenate([np.cos(half)[..., None], axes * np.sin(half)[..., None]], axis=-1)
+    return quaternion_to_matrix(q)

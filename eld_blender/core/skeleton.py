@@ -1,0 +1,159 @@
+"""Skeletons, per-frame channels and forward kinematics (pure numpy).
+
+One representation serves BVH, ASF/AMC and Blender armatures. Each joint has a frame; at rest
+the frame of joint ``j`` sits at ``offsets[j]`` in its parent's frame, turned by
+``rest_rotations[j]``. Per frame a joint adds a local translation and rotation, so
+
+    world[j] = world[parent] @ [rest_rotations[j] | offsets[j]] @ T(translation[j]) @ R(rotation[j])
+
+which is Blender's ``pose[b] = pose[parent] @ inv(rest[parent]) @ rest[b] @ T(loc) @ R(rot)``, and
+for BVH (identity rest rotations) the usual ``pos[j] = pos[parent] + R_parent @ offset[j]``. BVH
+position channels replace the offset instead (Blender's BVH importer does the same).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from .rotations import euler_to_matrix
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """A joint hierarchy in rest pose. Joints are stored parents first."""
+
+    joint_names: tuple[str, ...]
+    parents: npt.NDArray[np.int64]  # (joints,), -1 for a root
+    offsets: npt.NDArray[np.float64]  # (joints, 3) rest position in the parent's frame, cm
+    rest_rotations: npt.NDArray[np.float64]  # (joints, 3, 3) rest frame relative to the parent's frame
+    rotation_orders: tuple[str, ...]  # per joint, Blender Euler order (first letter applied first)
+    rotation_channels: npt.NDArray[np.int64]  # (joints, 3) channel column of the x, y, z angle, -1 if none
+    position_channels: npt.NDArray[np.int64]  # (joints, 3) channel column of x, y, z position, -1 if none
+    channel_names: tuple[str, ...]  # (channels,) "joint:Xrotation" style labels, file order
+    tail_offsets: npt.NDArray[np.float64] = field(default=None)  # (joints, 3) bone tail in the joint's frame
+    position_scale: float = 1.0  # file position-channel units -> cm (ASF "length 0.45": 2.54 / 0.45)
+
+    def __post_init__(self) -> None:
+        parents = np.asarray(self.parents)
+        if np.any(parents >= np.arange(len(parents))):
+            raise ValueError("joints must be stored parents first")
+        if self.tail_offsets is None:
+            object.__setattr__(self, "tail_offsets", default_tail_offsets(self.parents, self.offsets))
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise KeyError(f"skeleton has no joint named {name!r}") from None
+
+    def children(self, joint: int) -> list[int]:
+        return [int(c) for c in np.flatnonzero(self.parents == joint)]
+
+
+def default_tail_offsets(parents: npt.NDArray[np.int64], offsets: npt.NDArray[np.float64]) -> npt.NDArray:
+    """Tail of each joint's bone, as Blender's BVH importer places it: the one child's offset,
+    the mean of several children's offsets, or 0.1 unit up along Y for a leaf without end site."""
+    parents = np.asarray(parents)
+    tails = np.zeros((len(parents), 3))
+    for j in range(len(parents)):
+        kids = np.flatnonzero(parents == j)
+        if len(kids):
+            tails[j] = np.mean(offsets[kids], axis=0)
+        if np.linalg.norm(tails[j]) <= 1e-3:
+            tails[j] = tails[j] + np.array([0.0, 0.1, 0.0])
+    return tails
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A take: a skeleton and its per-frame channel values as written in the file."""
+
+    skeleton: Skeleton
+    channels: npt.NDArray[np.float64]  # (frames, channels); angles in degrees, positions in cm
+    frame_time_s: float
+    source: str = ""
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.channels.shape[0])
+
+    @property
+    def fps(self) -> float:
+        return 1.0 / self.frame_time_s
+
+    def frames(self, start: int, stop: int | None = None) -> Motion:
+        """A copy holding only frames [start, stop)."""
+        return Motion(self.skeleton, self.channels[start:stop].copy(), self.frame_time_s, self.source)
+
+
+def local_transforms(motion: Motion) -> tuple[npt.NDArray, npt.NDArray]:
+    """Per-frame local translations (frames, joints, 3) and rotations (frames, joints, 3, 3)."""
+    skel = motion.skeleton
+    values = np.concatenate([motion.channels, np.zeros((motion.n_frames, 1))], axis=1)  # column -1 reads 0
+    rot_cols = skel.rotation_channels
+    angles = np.deg2rad(values[:, rot_cols])  # (frames, joints, 3)
+    rotations = np.empty((motion.n_frames, skel.n_joints, 3, 3))
+    for order in set(skel.rotation_orders):
+        joints = [j for j, o in enumerate(skel.rotation_orders) if o == order]
+        rotations[:, joints] = euler_to_matrix(angles[:, joints], order)
+    has_pos = np.any(skel.position_channels >= 0, axis=1)
+    translations = values[:, skel.position_channels] * skel.position_scale  # (frames, joints, 3)
+    # Position channels replace the rest offset: express them as a translation from it.
+    translations = np.where(has_pos[None, :, None], translations - skel.offsets[None], 0.0)
+    return translations, rotations
+
+
+def forward_kinematics(
+    skeleton: Skeleton,
+    rotations: npt.NDArray,  # (frames, joints, 3, 3) local rotations
+    translations: npt.NDArray | None = None,  # (frames, joints, 3) local translations
+    root_matrix: npt.NDArray | None = None,  # (4, 4) object/world transform applied on top
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """World joint positions (frames, joints, 3) and world frame rotations (frames, joints, 3, 3).
+
+    Vectorised over frames; loops over joints in hierarchy order only.
+    """
+    n_frames, n_joints = rotations.shape[:2]
+    positions = np.empty((n_frames, n_joints, 3))
+    world_rot = np.empty((n_frames, n_joints, 3, 3))
+    top_rot = np.eye(3) if root_matrix is None else np.asarray(root_matrix)[:3, :3]
+    top_pos = np.zeros(3) if root_matrix is None else np.asarray(root_matrix)[:3, 3]
+    for j in range(n_joints):
+        p = skeleton.parents[j]
+        if p < 0:
+            parent_rot = np.broadcast_to(top_rot, (n_frames, 3, 3))
+            parent_pos = np.broadcast_to(top_pos, (n_frames, 3))
+        else:
+            parent_rot, parent_pos = world_rot[:, p], positions[:, p]
+        frame_rot = parent_rot @ skeleton.rest_rotations[j]
+        if translations is None:
+            local = np.broadcast_to(skeleton.offsets[j], (n_frames, 3))
+        else:
+            local = skeleton.offsets[j] + np.einsum("ij,fj->fi", skeleton.rest_rotations[j], translations[:, j])
+        positions[:, j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local)
+        world_rot[:, j] = frame_rot @ rotations[:, j]
+    return positions, world_rot
+
+
+def motion_positions(motion: Motion) -> npt.NDArray[np.float64]:
+    """World joint positions of a take, (frames, joints, 3) in cm."""
+    translations, rotations = local_transforms(motion)
+    return forward_kinematics(motion.skeleton, rotations, translations)[0]
+
+
+def tail_positions(skeleton: Skeleton, positions: npt.NDArray, world_rotations: npt.NDArray) -> npt.NDArray:
+    """World position of each joint's bone tail, (frames, joints, 3)."""
+    return positions + np.einsum("fjab,jb->fja", world_rotations, skeleton.tail_offsets)
+
+
+def rest_positions(skeleton: Skeleton) -> npt.NDArray[np.float64]:
+    """Rest-pose world joint positions, (joints, 3)."""
+    eye = np.broadcast_to(np.eye(3), (1, skeleton.n_joints, 3, 3))
+    return forward_kinematics(skeleton, eye)[0][0]

@@ -1,0 +1,72 @@
+"""Split a take into overlapping windows and blend per-window results back (pure numpy).
+
+Windows start every ``hop`` frames and the last one is aligned to the take's end, so a take of
+at least one window needs no padding. A shorter take is padded by repeating its last frame.
+Blending is overlap-add with a raised-cosine cross-fade over the overlaps, normalised by the
+summed weights, so an identity model gives back the input exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+
+def window_starts(n_frames: int, window: int, hop: int) -> npt.NDArray[np.int64]:
+    """First frame of each window. A take shorter than ``window`` has one window at 0."""
+    if window < 1 or hop < 1 or hop > window:
+        raise ValueError(f"need 1 <= hop <= window, got window={window}, hop={hop}")
+    if n_frames < 1:
+        raise ValueError("a take needs at least one frame")
+    if n_frames <= window:
+        return np.zeros(1, dtype=np.int64)
+    starts = np.arange(0, n_frames - window + 1, hop, dtype=np.int64)
+    if starts[-1] != n_frames - window:
+        starts = np.append(starts, n_frames - window)
+    return starts
+
+
+def split_windows(values: npt.NDArray, window: int, hop: int) -> npt.NDArray:
+    """(frames, ...) -> (windows, window, ...); a short take is padded with its last frame."""
+    n_frames = len(values)
+    starts = window_starts(n_frames, window, hop)
+    index = np.minimum(starts[:, None] + np.arange(window)[None, :], n_frames - 1)
+    return values[index]
+
+
+def _crossfade_weights(starts: npt.NDArray[np.int64], window: int, n_frames: int) -> npt.NDArray[np.float64]:
+    """(windows, window) weights: a raised-cosine ramp where a window overlaps its neighbour, flat elsewhere."""
+    n = len(starts)
+    weights = np.ones((n, window))
+    t = np.arange(window)
+    for w in range(n):  # loops over windows, not frames
+        if w > 0:
+            overlap = int(starts[w - 1] + window - starts[w])
+            if overlap > 0:
+                ramp = 0.5 - 0.5 * np.cos(np.pi * (t[:overlap] + 0.5) / overlap)
+                weights[w, :overlap] *= ramp
+        if w < n - 1:
+            overlap = int(starts[w] + window - starts[w + 1])
+            if overlap > 0:
+                ramp = 0.5 + 0.5 * np.cos(np.pi * (t[:overlap] + 0.5) / overlap)
+                weights[w, window - overlap :] *= ramp
+    return weights
+
+
+def blend_windows(windows: npt.NDArray, n_frames: int, hop: int) -> npt.NDArray[np.float64]:
+    """Inverse of :func:`split_windows`: (windows, window, ...) -> (frames, ...)."""
+    n_windows, window = windows.shape[:2]
+    starts = window_starts(n_frames, window, hop)
+    if len(starts) != n_windows:
+        raise ValueError(f"{n_windows} windows do not fit {n_frames} frames (window {window}, hop {hop})")
+    weights = _crossfade_weights(starts, window, n_frames)
+    frame_index = starts[:, None] + np.arange(window)[None, :]
+    inside = frame_index < n_frames  # padding of a short take is dropped
+    flat_index = frame_index[inside]
+    flat_weights = weights[inside]
+    tail_shape = windows.shape[2:]
+    flat_values = windows[inside].reshape(len(flat_index), -1)
+    total = np.zeros((n_frames, flat_values.shape[1]))
+    np.add.at(total, flat_index, flat_values * flat_weights[:, None])
+    weight_sum = np.bincount(flat_index, weights=flat_weights, minlength=n_frames)
+    return (total / weight_sum[:, None]).reshape((n_frames,) + tail_shape)

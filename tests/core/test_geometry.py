@@ -1,0 +1,141 @@
+"""Bone-length projection and positions -> rotations, on real takes."""
+
+import numpy as np
+import pytest
+
+from eld_blender.core.bvh import read_bvh
+from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
+from eld_blender.core.corruption import add_jitter_cm
+from eld_blender.core.geometry import mode_to_rotations, project_bone_lengths, rotations_to_mode, solve_pose
+from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS, MODEL_PARENTS, skeleton_model_positions
+from eld_blender.core.metrics import rmse_cm
+from eld_blender.core.normalize import bone_lengths
+from eld_blender.core.rotations import euler_to_matrix, matrix_to_euler
+from eld_blender.core.skeleton import local_transforms
+
+
+def _take(cmu_dir, name):
+    motion = read_bvh(cmu_dir / name).frames(CMU_LEAD_IN_FRAMES)
+    translations, rotations = local_transforms(motion)
+    return motion, translations, rotations
+
+
+def _angle_between(a, b):
+    cos = np.clip((np.trace(np.swapaxes(a, -1, -2) @ b, axis1=-2, axis2=-1) - 1) / 2, -1, 1)
+    return np.degrees(np.arccos(cos))
+
+
+def test_projection_restores_rest_lengths_and_reduces_jitter(cmu_dir):
+    motion, t, r = _take(cmu_dir, "02_05.bvh.gz")
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)
+    rest = bone_lengths(truth[:1])[0]
+    noisy = add_jitter_cm(truth, 1.0, np.random.default_rng(0))
+    noisy[:, 0] = truth[:, 0]  # keep the root, so the chain is anchored
+    projected = project_bone_lengths(noisy, rest)
+    np.testing.assert_allclose(bone_lengths(projected), np.broadcast_to(rest, (len(truth), 22)), atol=1e-9)
+    assert np.abs(bone_lengths(noisy) - rest).max() > 1.0
+    # Projecting removes the error along each bone; errors still add up down the chains, but the
+    # joints next to the root improve
+    near_root = [MODEL_JOINTS.index(n) for n in ("abdomen", "rThigh", "lThigh")]
+    assert rmse_cm(projected[:, near_root], truth[:, near_root]) < 0.9 * rmse_cm(
+        noisy[:, near_root], truth[:, near_root]
+    )
+
+
+def test_projection_keeps_missing_joints_missing():
+    positions = np.random.default_rng(1).normal(size=(10, 22, 3)) * 20
+    positions[3, 5] = np.nan
+    out = project_bone_lengths(positions, np.full(22, 10.0))
+    assert np.isnan(out[3, 5]).all() and np.isfinite(np.delete(out[3], 5, axis=0)).all()
+
+
+@pytest.mark.parametrize("take", ["05_06.bvh.gz", "135_martial-acrnn04.bvh.gz", "14_07.bvh.gz"])
+def test_round_trip_rotations_positions_rotations(cmu_dir, take):
+    """rotations -> FK -> positions -> solve (from a different pose) -> FK gives the positions back."""
+    motion, t, r = _take(cmu_dir, take)
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)
+    resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+    start_r, start_t = np.roll(r, 60, axis=0), np.roll(t, 60, axis=0)  # half a second away: far from the truth
+    assert np.abs(skeleton_model_positions(motion.skeleton, start_r, start_t, CMU_BVH_JOINT_MAP) - truth).max() > 10
+    new_r, new_t = solve_pose(motion.skeleton, start_r, start_t, truth, resolved)
+    again = skeleton_model_positions(motion.skeleton, new_r, new_t, CMU_BVH_JOINT_MAP)
+    assert np.abs(again - truth).max() < 1e-3
+    # bones that positions pin down completely get their rotations back too (hip: 3 targets)
+    hip = motion.skeleton.index("hip")
+    assert _angle_between(new_r[:, hip], r[:, hip]).max() < 1e-4
+
+
+def test_round_trip_under_a_scaled_rotated_object(cmu_dir):
+    motion, t, r = _take(cmu_dir, "09_06.bvh.gz")
+    world = np.eye(4)
+    world[:3, :3] = 0.01 * euler_to_matrix(np.array([np.pi / 2, 0.0, 0.3]), "XYZ")  # Y-up cm -> Z-up m, turned
+    world[:3, 3] = [2.0, -1.0, 0.5]
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP) @ world[:3, :3].T + world[:3, 3]
+    resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+    new_r, new_t = solve_pose(motion.skeleton, np.roll(r, 30, 0), np.roll(t, 30, 0), truth, resolved, world)
+    again = skeleton_model_positions(motion.skeleton, new_r, new_t, CMU_BVH_JOINT_MAP) @ world[:3, :3].T + world[:3, 3]
+    assert np.abs(again - truth).max() < 1e-5  # metres: 1e-3 cm
+
+
+def test_twist_that_positions_cannot_see_is_kept(cmu_dir):
+    """The forearm has one target (the wrist): the solve swings it, and keeps the original twist."""
+    motion, t, r = _take(cmu_dir, "02_05.bvh.gz")
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)
+    target = truth.copy()
+    hand = MODEL_JOINTS.index("rHand")
+    target[:, hand : hand + 2] += np.array([0.0, 3.0, 0.0])  # move the wrist (and hand end) up 3 cm
+    resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+    new_r, _ = solve_pose(motion.skeleton, r, t, target, resolved)
+    j = motion.skeleton.index("rForeArm")
+    delta = np.swapaxes(r[:, j], -1, -2) @ new_r[:, j]  # change of the forearm's local rotation
+    # rotation axis of the change must be perpendicular to the bone (a pure swing, no twist)
+    axis = np.stack(
+        [delta[:, 2, 1] - delta[:, 1, 2], delta[:, 0, 2] - delta[:, 2, 0], delta[:, 1, 0] - delta[:, 0, 1]], -1
+    )
+    bone = motion.skeleton.offsets[motion.skeleton.index("rHand")]
+    moved = np.linalg.norm(axis, axis=-1) > 1e-6
+    cos = np.abs(axis[moved] @ bone) / np.linalg.norm(axis[moved], axis=-1) / np.linalg.norm(bone)
+    assert moved.mean() > 0.9 and cos.max() < 1e-6
+
+
+def test_missing_targets_leave_their_bones_as_they_were(cmu_dir):
+    motion, t, r = _take(cmu_dir, "09_01.bvh")
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)
+    target = truth + np.array([1.0, 0.0, 0.0])
+    left_arm = [MODEL_JOINTS.index(n) for n in ("lForeArm", "lHand", "lHand_end")]
+    target[:, left_arm] = np.nan
+    resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+    new_r, new_t = solve_pose(motion.skeleton, r, t, target, resolved)
+    for name in ("lShldr", "lForeArm", "lHand"):
+        j = motion.skeleton.index(name)
+        np.testing.assert_allclose(new_r[:, j], r[:, j], atol=1e-12)
+    got = skeleton_model_positions(motion.skeleton, new_r, new_t, CMU_BVH_JOINT_MAP)
+    others = [j for j in range(22) if j not in left_arm]
+    assert np.abs(got[:, others] - target[:, others]).max() < 1e-3
+
+
+@pytest.mark.parametrize("mode", ["QUATERNION", "XYZ", "YXZ", "ZXY", "ZYX"])
+def test_solved_rotations_in_any_mode_without_flips(cmu_dir, mode):
+    motion, t, r = _take(cmu_dir, "05_16.bvh.gz")
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)
+    noisy = truth + np.random.default_rng(2).normal(0, 0.3, truth.shape)
+    resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+    new_r, _ = solve_pose(motion.skeleton, r, t, project_bone_lengths(noisy, bone_lengths(truth[:1])[0]), resolved)
+    for name in ("hip", "chest", "rForeArm", "lThigh"):
+        j = motion.skeleton.index(name)
+        original = rotations_to_mode(r[:, j], mode)
+        original = np.unwrap(original, axis=0) if mode != "QUATERNION" else original
+        values = rotations_to_mode(new_r[:, j], mode, reference=original)
+        np.testing.assert_allclose(mode_to_rotations(values, mode), new_r[:, j], atol=1e-9)
+        # no flips or wraps: a flipped Euler triple or quaternion sign lies about pi (or 2 pi) away from the
+        # original, while 3 mm of noise moves a bone by a few degrees (tens near gimbal lock)
+        assert np.abs(values - original).max() < 1.2, name
+        if mode == "QUATERNION":
+            assert (np.sum(values * original, axis=1) > 0).all()
+
+
+def test_euler_reference_removes_a_360_degree_wrap():
+    angles = np.stack([np.linspace(-3.0, 3.5, 50), np.zeros(50), np.zeros(50)], -1)  # passes +180 degrees
+    values = matrix_to_euler(euler_to_matrix(angles, "XYZ"), "XYZ", reference=angles)
+    np.testing.assert_allclose(values, angles, atol=1e-9)
+    assert MODEL_PARENTS[MODEL_JOINTS.index("rForeArm")] == MODEL_JOINTS.index("rShldr")

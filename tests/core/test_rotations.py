@@ -1,0 +1,65 @@
+"""Rotation conversions: every Euler order and quaternions, round trips and continuity."""
+
+import numpy as np
+import pytest
+
+from eld_blender.core.rotations import (
+    EULER_ORDERS,
+    axis_rotation,
+    euler_to_matrix,
+    matrix_to_euler,
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+    rotation_between,
+)
+
+RNG = np.random.default_rng(7)
+
+
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_euler_order_applies_the_first_letter_first(order):
+    angles = RNG.uniform(-np.pi, np.pi, size=(50, 3))
+    expected = np.eye(3)
+    expected = np.broadcast_to(expected, (50, 3, 3))
+    for letter in order:  # Blender: "XYZ" -> R = Rz @ Ry @ Rx
+        axis = "XYZ".index(letter)
+        expected = axis_rotation(axis, angles[:, axis]) @ expected
+    np.testing.assert_allclose(euler_to_matrix(angles, order), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_matrix_to_euler_round_trips(order):
+    angles = RNG.uniform(-np.pi, np.pi, size=(500, 3))
+    matrices = euler_to_matrix(angles, order)
+    back = matrix_to_euler(matrices, order)
+    np.testing.assert_allclose(euler_to_matrix(back, order), matrices, atol=1e-9)
+
+
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_euler_with_reference_follows_the_reference_across_turns(order):
+    # a smooth curve that winds past +-180 degrees and beyond 360
+    t = np.linspace(0, 1, 400)
+    angles = np.stack([4 * np.pi * t, 0.3 * np.sin(6 * t), 2.5 * np.pi * t - 1.0], -1)
+    matrices = euler_to_matrix(angles, order)
+    back = matrix_to_euler(matrices, order, reference=angles + 0.05)
+    np.testing.assert_allclose(back, angles, atol=1e-9)
+    assert np.abs(np.diff(back, axis=0)).max() < 0.1  # no flips between frames
+
+
+def test_quaternions_round_trip_and_keep_the_reference_hemisphere():
+    q = RNG.standard_normal((300, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    m = quaternion_to_matrix(q)
+    back = matrix_to_quaternion(m, reference=q)
+    np.testing.assert_allclose(back, q, atol=1e-9)
+    assert (matrix_to_quaternion(m)[:, 0] >= 0).all()
+
+
+def test_rotation_between_aims_directions_including_opposite_ones():
+    a = RNG.standard_normal((200, 3))
+    b = RNG.standard_normal((200, 3))
+    b[0] = -a[0]
+    r = rotation_between(a, b)
+    aimed = np.einsum("fij,fj->fi", r, a / np.linalg.norm(a, axis=1, keepdims=True))
+    np.testing.assert_allclose(aimed, b / np.linalg.norm(b, axis=1, keepdims=True), atol=1e-9)
+    np.testing.assert_allclose(r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
