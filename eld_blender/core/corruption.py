@@ -14,12 +14,15 @@ Every function takes a ``numpy.random.Generator``: the same seed gives the same 
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import numpy.typing as npt
 
 from .jointset import ROOT_JOINT
 
 SEGMENT_FRAMES = 120
+log = logging.getLogger(__name__)
 
 
 def _segment_ids(n_frames: int, segment_frames: int) -> npt.NDArray[np.int64]:
@@ -50,6 +53,14 @@ def add_jitter_snr(
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Gaussian jitter at ``snr_db``: (noisy positions, sigma per frame and coordinate in cm)."""
     sigma = snr_sigma_cm(joint_positions, snr_db, segment_frames, root_joint)
+    moving = np.arange(joint_positions.shape[1]) != root_joint
+    log.info(
+        "jitter at %.1f dB SNR: sigma %.2f cm on average (%.2f-%.2f cm over segments and channels)",
+        snr_db,
+        sigma[:, moving].mean(),
+        sigma[:, moving].min(),
+        sigma[:, moving].max(),
+    )
     return joint_positions + rng.standard_normal(joint_positions.shape) * sigma, sigma
 
 

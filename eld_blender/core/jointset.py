@@ -4,10 +4,30 @@ The CMU BVH takes (cgspeed "Daz-friendly" conversion) have 43 joints, of which 1
 eyes, collars and buttocks are constant. The model sees those 17 moving joints plus 5 end points
 that fix the orientation of the leaf segments (head, hands, feet): 22 joints, 66 inputs.
 
-Relation to the paper's 31-joint ASF skeleton (93 inputs): the ASF joint at the start of each bone
-corresponds as listed in :data:`ASF_JOINT_MAP`. The paper's remaining ASF bones (hip joints,
-lowerback start, lowerneck, clavicles, the second hand bone and thumbs, toe ends) carry no separate
-motion in this data, or are within a few cm of a model joint, and are left out.
+Relation to the paper's 31-joint ASF skeleton (93 inputs = 31 joints x 3). Each model joint is a
+point of an ASF bone (its start, "head", or its end, "tail"), as listed in :data:`ASF_JOINT_MAP`:
+
+    model joint   BVH (cgspeed)        ASF (paper)            where
+    hip           hip                  root                   pelvis
+    abdomen       abdomen              upperback start        lower spine
+    chest         chest                thorax start           mid spine
+    neck          neck                 upperneck start        base of the neck
+    head          head                 head start             base of the skull
+    head_end      head tail (eyes)     head end               top/front of the head
+    r/lShldr      r/lShldr             r/lhumerus start       shoulder
+    r/lForeArm    r/lForeArm           r/lradius start        elbow
+    r/lHand       r/lHand              r/lhand start          wrist (ASF's "wrist" bone is the
+                                                              lower forearm: radius 19 + 9.5 cm)
+    r/lHand_end   r/lHand tail         r/lfingers end         knuckles
+    r/lThigh      r/lThigh             r/lfemur start         hip joint
+    r/lShin       r/lShin              r/ltibia start         knee
+    r/lFoot       r/lFoot              r/lfoot start          ankle
+    r/lFoot_end   r/lFoot end site     r/ltoes start          ball of the foot
+
+Of the paper's 31 bone starts, 12 are not model joints: lowerback and l/rhipjoint (they start at the
+root), lowerneck (between chest and neck), l/rclavicle (their ends are the shoulders; the BVH's
+collars do not move), l/rwrist (mid-forearm), l/rfingers (mid-hand) and l/rthumb (the BVH's fingers
+do not move); 3 bone ends are added (head, both fingers): 31 - 12 + 3 = 22.
 """
 
 from __future__ import annotations

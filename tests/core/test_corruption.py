@@ -40,6 +40,12 @@ def test_jitter_has_the_asked_snr_per_channel_and_segment(dance, snr_db):
     assert np.mean(sigma[:, 1:]) == pytest.approx(rms_distance * 10 ** (-snr_db / 20), rel=0.35)
 
 
+def test_sigma_in_cm_is_logged(dance, caplog):
+    with caplog.at_level("INFO", logger="eld_blender.core.corruption"):
+        add_jitter_snr(dance, 10, np.random.default_rng(0))
+    assert "10.0 dB SNR: sigma" in caplog.text and " cm" in caplog.text
+
+
 def test_corruption_is_reproducible_from_its_seed(dance):
     a, _ = add_jitter_snr(dance, 10, np.random.default_rng(42))
     b, _ = add_jitter_snr(dance, 10, np.random.default_rng(42))

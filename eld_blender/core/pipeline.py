@@ -1,0 +1,149 @@
+"""The denoising pipeline shared by training, evaluation and the add-on (pure numpy).
+
+Positions come in Y-up, in cm, as (frames, 22, 3) model joints, NaN where a joint is missing.
+For each window of ``window`` frames (hop ``hop``):
+
+1. missing coordinates are filled: ``"zero"`` puts the paper's 0 in root-relative model space
+   (M ⊙ X); ``"interpolate"`` fills each gap linearly in time from its ends (held at the take's ends);
+2. coordinates become root-relative and size-normalised (:class:`~.normalize.ModelSpace`);
+3. with ``heading`` on, each window is turned about the vertical so that the hips face +Z on
+   average over it, and turned back after the model;
+4. with ``mask_input`` on, one 0/1 channel per joint says which joints were missing;
+5. the model maps each window to root-relative coordinates; windows are cross-faded back.
+
+The root's own trajectory is carried through from the (filled) input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from .jointset import MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
+from .normalize import DEFAULT_COORDINATE_SCALE_CM, ModelSpace
+from .windowing import blend_windows, split_windows
+
+LEFT_HIP = MODEL_JOINTS.index("lThigh")
+RIGHT_HIP = MODEL_JOINTS.index("rThigh")
+FILL_MODES = ("zero", "interpolate")
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """What a model expects of its input; stored in, and read back from, the model's metadata."""
+
+    window: int = 120
+    hop: int = 60
+    fps: float = 120.0
+    coordinate_scale_cm: float = DEFAULT_COORDINATE_SCALE_CM
+    fill: str = "zero"
+    mask_input: bool = False
+    heading: bool = False
+    joint_names: tuple[str, ...] = MODEL_JOINTS
+    parents: tuple[int, ...] = tuple(int(p) for p in MODEL_PARENTS)
+    reference_bone_lengths_cm: tuple[float, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if self.fill not in FILL_MODES:
+            raise ValueError(f"fill must be one of {FILL_MODES}")
+
+
+def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool_], mode: str) -> npt.NDArray:
+    """Positions with missing joints filled in time (``"interpolate"``), or left NaN for ``"zero"``
+    except the root, which every mode interpolates (it anchors the root-relative frame)."""
+    out = np.array(joint_positions, dtype=np.float64, copy=True)
+    out[missing_mask] = np.nan
+    joints = range(out.shape[1]) if mode == "interpolate" else [ROOT_JOINT]
+    frames = np.arange(len(out))
+    for j in joints:  # loops over joints, vectorised over frames
+        known = ~missing_mask[:, j] & np.all(np.isfinite(out[:, j]), axis=-1)
+        if known.all():
+            continue
+        if not known.any():
+            if j == ROOT_JOINT:
+                raise ValueError("the root joint is missing in every frame")
+            continue
+        for axis in range(3):
+            out[:, j, axis] = np.interp(frames, frames[known], out[known, j, axis])
+    return out
+
+
+def heading_yaw(joint_positions: npt.NDArray) -> float:
+    """Yaw (radians, about +Y) that turns the mean hip line's normal onto +Z."""
+    across = np.nanmean(joint_positions[:, LEFT_HIP] - joint_positions[:, RIGHT_HIP], axis=0)
+    # facing = across x up (left hip minus right hip points to the subject's left; Y is up)
+    facing_x, facing_z = -across[2], across[0]
+    if not np.isfinite(facing_x + facing_z) or np.hypot(facing_x, facing_z) < 1e-9:
+        return 0.0
+    return float(np.arctan2(facing_x, facing_z))
+
+
+def yaw_matrix(yaw: npt.NDArray | float) -> npt.NDArray:
+    """(...,) yaw -> (..., 3, 3) rotation about +Y by -yaw (turns a heading of ``yaw`` onto +Z)."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    m = np.zeros(yaw.shape + (3, 3))
+    m[..., 0, 0], m[..., 0, 2], m[..., 1, 1], m[..., 2, 0], m[..., 2, 2] = c, -s, 1.0, s, c
+    return m
+
+
+def window_inputs(
+    joint_positions: npt.NDArray,  # (frames, joints, 3), NaN where missing
+    missing_mask: npt.NDArray[np.bool_],  # (frames, joints)
+    settings: PipelineSettings,
+    body_scale: float = 1.0,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray, npt.NDArray]:
+    """Model inputs (windows, window, channels) float32, the filled root trajectory (frames, 3) and the
+    per-window turn matrices (windows, 3, 3) that :func:`window_outputs_to_positions` undoes."""
+    missing = missing_mask | ~np.all(np.isfinite(joint_positions), axis=-1)
+    filled = fill_missing(joint_positions, missing, settings.fill)
+    space = ModelSpace(body_scale=body_scale, coordinate_scale_cm=settings.coordinate_scale_cm)
+    values, root = space.to_model(filled)
+    relative = values.reshape(len(filled), -1, 3).astype(np.float64)
+    relative = np.where(np.isfinite(relative), relative, 0.0)  # "zero" fill: the paper's M ⊙ X
+    windows = split_windows(relative, settings.window, settings.hop)  # (W, T, J, 3)
+    if settings.heading:
+        yaws = np.array([heading_yaw(w) for w in windows])  # loops over windows
+        turns = yaw_matrix(yaws)
+        windows = np.einsum("wab,wtjb->wtja", turns, windows)
+    else:
+        turns = np.broadcast_to(np.eye(3), (len(windows), 3, 3)).copy()
+    channels = [windows.reshape(len(windows), settings.window, -1)]
+    if settings.mask_input:
+        channels.append(split_windows(missing.astype(np.float64), settings.window, settings.hop))
+    return np.concatenate(channels, axis=-1).astype(np.float32), root, turns
+
+
+def window_outputs_to_positions(
+    outputs: npt.NDArray,  # (windows, window, 3 * joints) model outputs
+    root: npt.NDArray,  # (frames, 3)
+    turns: npt.NDArray,  # (windows, 3, 3)
+    settings: PipelineSettings,
+    body_scale: float = 1.0,
+) -> npt.NDArray[np.float64]:
+    """Model outputs back to world positions (frames, joints, 3) in cm, windows cross-faded."""
+    n_windows, window = outputs.shape[:2]
+    relative = np.asarray(outputs, dtype=np.float64).reshape(n_windows, window, -1, 3)
+    relative = np.einsum("wba,wtjb->wtja", turns, relative)  # turn back (transpose)
+    blended = blend_windows(relative.reshape(n_windows, window, -1), len(root), settings.hop)
+    space = ModelSpace(body_scale=body_scale, coordinate_scale_cm=settings.coordinate_scale_cm)
+    return space.from_model(blended, root)
+
+
+def denoise_positions(
+    joint_positions: npt.NDArray,
+    missing_mask: npt.NDArray[np.bool_],
+    run_model: Callable[[npt.NDArray[np.float32]], npt.NDArray],
+    settings: PipelineSettings,
+    body_scale: float = 1.0,
+    batch_windows: int = 64,
+) -> npt.NDArray[np.float64]:
+    """The whole pipeline: ``run_model`` maps (batch, window, channels) float32 to (batch, window, 3J)."""
+    inputs, root, turns = window_inputs(joint_positions, missing_mask, settings, body_scale)
+    outputs = np.concatenate(
+        [np.asarray(run_model(inputs[i : i + batch_windows])) for i in range(0, len(inputs), batch_windows)]
+    )
+    return window_outputs_to_positions(outputs, root, turns, settings, body_scale)

@@ -1,0 +1,113 @@
+"""The denoiser: an onnxruntime session over a shipped or user-chosen ELD model (no bpy here).
+
+onnxruntime is imported lazily (only when a model is loaded), sessions are cached per model file
+and thread count, and everything the pipeline needs (joint set, window, normalisation, fill mode)
+is read from the model's own metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+
+from .core.geometry import project_bone_lengths
+from .core.jointset import MODEL_JOINTS
+from .core.normalize import body_scale
+from .core.pipeline import PipelineSettings, denoise_positions
+
+MODELS_DIR = os.path.join(os.path.dirname(__file__), "models")
+SHIPPED_MODELS = ("eld", "eld_paper")
+INPUT_NAME, OUTPUT_NAME = "motion", "denoised"
+
+
+class ModelError(RuntimeError):
+    """The model file is missing, corrupt, or not an ELD model this add-on understands."""
+
+
+def shipped_model_path(name: str) -> str:
+    return os.path.join(MODELS_DIR, f"{name}.onnx")
+
+
+@dataclass
+class Denoiser:
+    path: str
+    name: str
+    version: str
+    settings: PipelineSettings
+    metadata: dict[str, str] = field(repr=False)
+    _session: object = field(repr=False)
+
+    def run_windows(self, windows: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+        return self._session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(windows, dtype=np.float32)})[0]
+
+    def body_scale(self, rest_lengths_cm: npt.NDArray | None) -> float:
+        if rest_lengths_cm is None or not self.settings.reference_bone_lengths_cm:
+            return 1.0
+        return body_scale(np.asarray(rest_lengths_cm), np.asarray(self.settings.reference_bone_lengths_cm))
+
+    def denoise(
+        self,
+        joint_positions: npt.NDArray,  # (frames, 22, 3) cm, Y up, NaN where missing
+        missing_mask: npt.NDArray[np.bool_],
+        rest_lengths_cm: npt.NDArray | None = None,  # (22,) the rig's rest bone lengths
+        enforce_bone_lengths: bool = True,
+    ) -> npt.NDArray[np.float64]:
+        """Cleaned positions: windowed inference, then (optionally) rest bone lengths enforced."""
+        scale = self.body_scale(rest_lengths_cm)
+        cleaned = denoise_positions(joint_positions, missing_mask, self.run_windows, self.settings, scale)
+        if enforce_bone_lengths and rest_lengths_cm is not None:
+            cleaned = project_bone_lengths(cleaned, np.asarray(rest_lengths_cm))
+        return cleaned
+
+
+def _settings_from_metadata(meta: dict[str, str], path: str) -> PipelineSettings:
+    try:
+        values = json.loads(meta["eld.pipeline"])
+        values["joint_names"] = tuple(values["joint_names"])
+        values["parents"] = tuple(values["parents"])
+        values["reference_bone_lengths_cm"] = tuple(values.get("reference_bone_lengths_cm", ()))
+        settings = PipelineSettings(**values)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"{os.path.basename(path)} is not an ELD model (metadata: {exc})") from exc
+    if settings.joint_names != MODEL_JOINTS:
+        raise ModelError(f"{os.path.basename(path)} uses another joint set than this add-on")
+    return settings
+
+
+@lru_cache(maxsize=8)
+def _load(path: str, mtime: float, threads: int) -> Denoiser:
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:  # the extension carries its own wheels; this means a broken install
+        raise ModelError(f"onnxruntime is not available: {exc}") from exc
+    options = ort.SessionOptions()
+    if threads > 0:
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+    try:
+        session = ort.InferenceSession(path, sess_options=options, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
+        raise ModelError(f"cannot load model {os.path.basename(path)}: {exc}") from exc
+    meta = dict(session.get_modelmeta().custom_metadata_map)
+    settings = _settings_from_metadata(meta, path)
+    inputs = session.get_inputs()
+    if [i.name for i in inputs] != [INPUT_NAME] or inputs[0].shape[1:] != [
+        settings.window,
+        3 * len(settings.joint_names) + (len(settings.joint_names) if settings.mask_input else 0),
+    ]:
+        raise ModelError(f"{os.path.basename(path)} has unexpected inputs {[(i.name, i.shape) for i in inputs]}")
+    return Denoiser(path, meta.get("eld.name", "?"), meta.get("eld.version", "?"), settings, meta, session)
+
+
+def load_model(path_or_name: str, threads: int = 0) -> Denoiser:
+    """Load (or reuse) a model: a shipped name (``eld``, ``eld_paper``) or a path to an .onnx file."""
+    path = shipped_model_path(path_or_name) if path_or_name in SHIPPED_MODELS else path_or_name
+    path = os.path.abspath(os.path.expanduser(path))
+    if not os.path.isfile(path):
+        raise ModelError(f"model file not found: {path}")
+    return _load(path, os.path.getmtime(path), int(threads))

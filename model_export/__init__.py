@@ -1,0 +1,1 @@
+"""Offline tools: the torch ELD model, training, ONNX export and evaluation."""

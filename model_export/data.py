@@ -1,0 +1,147 @@
+"""Training data: CMU takes split by subject, windows, augmentation and on-the-fly corruption.
+
+Preprocessing is the add-on's own (``eld_blender.core.pipeline.window_inputs``): the model is
+trained on exactly what it will be given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from eld_blender.core.cmu import read_index, take_model_positions
+from eld_blender.core.corruption import (
+    add_jitter_cm,
+    add_jitter_snr,
+    add_spikes,
+    gap_mask,
+    random_occlusion_mask,
+)
+from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS
+from eld_blender.core.normalize import ModelSpace, bone_lengths
+from eld_blender.core.pipeline import PipelineSettings, window_inputs
+
+#: Split by CMU subject. Every subject is retargeted onto one body, so the split is by the person
+#: and style of motion. Boxing (02_05) exists only for subject 02 and dancing only for subject 05,
+#: so both are held out for the test; the martial-arts subject (135) gives training fast strikes.
+SPLIT: dict[str, tuple[str, ...]] = {
+    "train": ("03", "06", "07", "10", "14", "135"),
+    "val": ("09", "12"),
+    "test": ("02", "05"),
+}
+
+MIRROR = np.array(
+    [
+        MODEL_JOINTS.index("l" + n[1:]) if n[0] == "r" else MODEL_JOINTS.index("r" + n[1:]) if n[0] == "l" else i
+        for i, n in enumerate(MODEL_JOINTS)
+    ]
+)
+
+
+@dataclass
+class Take:
+    name: str
+    subject: str
+    motion_type: str
+    positions: npt.NDArray[np.float64]  # (frames, 22, 3) cm, Y up
+
+
+def load_split(data_dir: str, subjects: tuple[str, ...], limit: int | None = None) -> list[Take]:
+    takes = []
+    for entry in read_index(data_dir):
+        if entry.subject in subjects:
+            positions, _ = take_model_positions(entry.path)
+            takes.append(Take(entry.path.rsplit("/", 1)[-1], entry.subject, entry.motion_type, positions))
+            if limit and len(takes) >= limit:
+                break
+    return takes
+
+
+def reference_bone_lengths(takes: list[Take]) -> npt.NDArray[np.float64]:
+    return bone_lengths(takes[0].positions[:1])[0]
+
+
+@dataclass(frozen=True)
+class Augment:
+    mirror: bool = False  # swap left and right (and x), half the time
+    bone_scale: float = 0.0  # per-bone length factor in [1 - s, 1 + s], the same on both sides
+    speed: float = 0.0  # play faster or slower by a factor in [1 - s, 1 + s]
+
+
+def _rescale_bones(positions: npt.NDArray, factors: npt.NDArray) -> npt.NDArray:
+    out = positions.copy()
+    for j in range(1, positions.shape[1]):
+        p = MODEL_PARENTS[j]
+        out[:, j] = out[:, p] + (positions[:, j] - positions[:, p]) * factors[j]
+    return out
+
+
+def sample_window(take: Take, start: int, window: int, aug: Augment, rng: np.random.Generator) -> npt.NDArray:
+    """A clean window (window, 22, 3) starting at ``start``, augmented."""
+    speed = 1.0 + rng.uniform(-aug.speed, aug.speed) if aug.speed else 1.0
+    length = min(len(take.positions), max(2, int(round(window * speed))))
+    start = min(start, len(take.positions) - length)
+    crop = take.positions[start : start + length]
+    if length != window:  # resample to the window length, linearly
+        t = np.linspace(0, length - 1, window)
+        lo = np.floor(t).astype(int)
+        hi = np.minimum(lo + 1, length - 1)
+        frac = (t - lo)[:, None, None]
+        crop = crop[lo] * (1 - frac) + crop[hi] * frac
+    if aug.mirror and rng.random() < 0.5:
+        crop = crop[:, MIRROR] * np.array([-1.0, 1.0, 1.0])
+    if aug.bone_scale:
+        factors = 1.0 + rng.uniform(-aug.bone_scale, aug.bone_scale, size=len(MODEL_JOINTS))
+        factors = np.where(MIRROR < np.arange(len(MIRROR)), factors[MIRROR], factors)  # symmetric
+        crop = _rescale_bones(crop, factors)
+    return crop
+
+
+def corrupt(clean: npt.NDArray, rng: np.random.Generator) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
+    """A training corruption: jitter (SNR 1-30 dB or 0-4 cm), gaps, occlusions, spikes. NaN marks missing."""
+    n_frames, n_joints = clean.shape[:2]
+    noisy = clean
+    kind = rng.random()
+    if kind < 0.5:
+        noisy, _ = add_jitter_snr(noisy, rng.uniform(1.0, 30.0), rng)
+    elif kind < 0.9:
+        noisy = add_jitter_cm(noisy, rng.uniform(0.0, 4.0), rng)
+    missing = np.zeros((n_frames, n_joints), dtype=bool)
+    if rng.random() < 0.5:
+        joint = LEFT_KNEE if rng.random() < 0.5 else int(rng.integers(1, n_joints))
+        missing |= gap_mask(n_frames, n_joints, joint, int(rng.integers(10, min(120, n_frames) + 1)), rng)
+    if rng.random() < 0.3:
+        missing |= random_occlusion_mask(n_frames, n_joints, rng, 3.0, 5, 60)
+    if rng.random() < 0.2:
+        noisy, _ = add_spikes(noisy, rng, rate=0.005, magnitude_cm=rng.uniform(5.0, 30.0))
+    return np.where(missing[..., None], np.nan, noisy), missing
+
+
+def make_example(
+    clean: npt.NDArray,
+    noisy: npt.NDArray,
+    missing: npt.NDArray[np.bool_],
+    settings: PipelineSettings,
+    reference_lengths: npt.NDArray,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
+    """(input (window, channels), target (window, 3J)) for one window, through the add-on's preprocessing.
+    The target is the clean pose relative to the clean root, in the same turned, normalised frame."""
+    scale = float(np.sum(bone_lengths(clean[:1])[0]) / np.sum(reference_lengths))
+    inputs, _, turns = window_inputs(noisy, missing, settings, body_scale=scale)
+    space = ModelSpace(body_scale=scale, coordinate_scale_cm=settings.coordinate_scale_cm)
+    target, _ = space.to_model(clean)
+    target = np.einsum("ab,tjb->tja", turns[0], target.reshape(len(clean), -1, 3)).reshape(len(clean), -1)
+    return inputs[0], target.astype(np.float32)
+
+
+def epoch_windows(takes: list[Take], window: int, hop: int, rng: np.random.Generator) -> list[tuple[int, int]]:
+    """(take index, start) pairs covering every take with a random phase, shuffled."""
+    pairs = []
+    for i, take in enumerate(takes):
+        last = max(0, len(take.positions) - window)
+        phase = int(rng.integers(0, hop))
+        pairs += [(i, min(s, last)) for s in range(phase, last + hop, hop)]
+    order = rng.permutation(len(pairs))
+    return [pairs[k] for k in order]

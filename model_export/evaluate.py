@@ -1,0 +1,351 @@
+"""Evaluate the shipped models and the classical baselines on CMU takes, with the paper's protocols.
+
+    python -m model_export.evaluate --data ../shared/data/cmu --out out/eval [--model PATH ...] [--quick]
+    python -m model_export.evaluate --tune          # re-tune the baselines on the validation subjects
+
+Learned models run through ``eld_blender.inference`` (the add-on's own onnxruntime + core path).
+Baseline settings come from ``baselines.json`` beside this file, tuned once per protocol on the
+validation subjects of the training split, never on the data being evaluated.
+
+Writes ``results.json`` (one record per protocol cell x method), ``results.md`` (tables shaped like
+the paper's) and PNG plots (per-frame RMSE as the paper's Fig. 8, a before/after trajectory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import zlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from eld_blender.core.cmu import read_index, take_model_positions
+from eld_blender.core.corruption import add_jitter_cm, add_jitter_snr, add_spikes, gap_mask, random_occlusion_mask
+from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS
+from eld_blender.core.normalize import bone_lengths
+from eld_blender.inference import load_model, shipped_model_path
+
+from . import baselines
+from .data import SPLIT
+
+BASELINES_FILE = Path(__file__).with_name("baselines.json")
+WRISTS = [MODEL_JOINTS.index("rHand"), MODEL_JOINTS.index("lHand")]
+FAST_TYPES = ("boxing", "martial")
+
+
+@dataclass(frozen=True)
+class Protocol:
+    name: str
+    kind: str  # snr | gap | jitter_cm | spikes | occlusion
+    snr_db: float | None = None
+    gap_frames: int | None = None
+    sigma_cm: float | None = None
+
+
+PROTOCOLS = [
+    Protocol("snr1", "snr", snr_db=1.0),
+    Protocol("snr10", "snr", snr_db=10.0),
+    Protocol("snr20", "snr", snr_db=20.0),
+    Protocol("gap30", "gap", snr_db=20.0, gap_frames=30),
+    Protocol("gap60", "gap", snr_db=20.0, gap_frames=60),
+    Protocol("gap120", "gap", snr_db=20.0, gap_frames=120),
+    Protocol("jitter1cm", "jitter_cm", sigma_cm=1.0),
+    Protocol("spikes", "spikes", sigma_cm=0.5),
+    Protocol("occlusion", "occlusion", sigma_cm=0.5),
+]
+QUICK = ("snr10", "gap60", "jitter1cm")
+
+
+def corrupt(positions: np.ndarray, protocol: Protocol, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    n_frames, n_joints = positions.shape[:2]
+    missing = np.zeros((n_frames, n_joints), bool)
+    if protocol.snr_db is not None:
+        noisy, _ = add_jitter_snr(positions, protocol.snr_db, rng)
+    else:
+        noisy = add_jitter_cm(positions, protocol.sigma_cm, rng)
+    if protocol.kind == "gap":
+        missing = gap_mask(n_frames, n_joints, LEFT_KNEE, protocol.gap_frames, rng)
+    elif protocol.kind == "spikes":
+        noisy, _ = add_spikes(noisy, rng, rate=0.005, magnitude_cm=20.0)
+    elif protocol.kind == "occlusion":
+        missing = random_occlusion_mask(n_frames, n_joints, rng, 2.0, 5, 60)
+    return np.where(missing[..., None], np.nan, noisy), missing
+
+
+def take_seed(name: str, protocol: Protocol) -> int:
+    return zlib.crc32(f"{name}/{protocol.name}".encode())
+
+
+def load_takes(data_dir: str, subjects: set[str] | None, quick: bool):
+    entries = read_index(data_dir)
+    # every .bvh/.bvh.gz under the folder; motion type from index.csv when listed
+    listed = {os.path.basename(e.path): e for e in entries}
+    names = sorted(p.name for p in Path(data_dir).iterdir() if p.name.endswith((".bvh", ".bvh.gz")))
+    takes, seen_types = [], set()
+    for name in names:
+        entry = listed.get(name)
+        subject = entry.subject if entry else name.split("_")[0]
+        motion_type = entry.motion_type if entry else "unknown"
+        if "martial" in name:
+            motion_type = "martial"
+        if subjects and subject not in subjects:
+            continue
+        if quick and motion_type in seen_types:
+            continue
+        seen_types.add(motion_type)
+        positions, fps = take_model_positions(os.path.join(data_dir, name))
+        takes.append((name, subject, motion_type, positions, fps))
+    return takes
+
+
+def run_methods(noisy, missing, fps, rest_lengths, params, models):
+    """method name -> estimate (frames, joints, 3)."""
+    out = {"noisy": baselines.linear_fill(noisy)}
+    for name, (function, _) in baselines.METHODS.items():
+        out[name] = (
+            function(noisy, **params.get(name, {}))
+            if name != "butterworth"
+            else function(noisy, fps=fps, **params.get(name, {}))
+        )
+    for label, (denoiser, enforce) in models.items():
+        out[label] = denoiser.denoise(noisy, missing, rest_lengths, enforce_bone_lengths=enforce)
+    return out
+
+
+class Cell:
+    """Accumulates one (protocol, motion type, method) cell over takes."""
+
+    def __init__(self):
+        self.sq = self.n = self.msq = self.mn = 0.0
+        self.ble = self.mpjpe = self.accel = self.frames = 0.0
+        self.speed_ratios = []
+
+    def add(self, estimate, truth, missing, fps):
+        diff = estimate - truth
+        frames = len(truth)
+        self.sq += float(np.sum(diff**2))
+        self.n += diff.size
+        self.msq += float(np.sum(diff[missing] ** 2))
+        self.mn += int(missing.sum()) * 3
+        parents = MODEL_PARENTS
+        err = np.abs(bone_lengths(estimate, parents) - bone_lengths(truth, parents))[:, parents >= 0]
+        self.ble += float(np.sum(err))
+        self.mpjpe += float(np.sum(np.linalg.norm(diff, axis=-1))) / truth.shape[1]
+        acc = np.diff(estimate, 2, axis=0) - np.diff(truth, 2, axis=0)
+        self.accel += float(np.sum(np.linalg.norm(acc, axis=-1))) / truth.shape[1] * fps * fps / 100.0
+        self.frames += frames
+        peak = lambda p: np.max(np.linalg.norm(np.diff(p[:, WRISTS], axis=0), axis=-1))  # noqa: E731
+        self.speed_ratios.append(float(peak(estimate) / peak(truth)))
+
+    def record(self) -> dict:
+        return dict(
+            rmse_cm=float(np.sqrt(self.sq / self.n)),
+            masked_rmse_cm=float(np.sqrt(self.msq / self.mn)) if self.mn else None,
+            ble_cm=self.ble / self.frames,
+            mpjpe_cm=self.mpjpe / self.frames,
+            accel_error=self.accel / self.frames,
+            peak_speed_ratio=float(np.mean(self.speed_ratios)),
+            n_windows=int(self.frames // 120),
+        )
+
+
+def evaluate(args) -> list[dict]:
+    params = json.loads(BASELINES_FILE.read_text()) if BASELINES_FILE.exists() else {}
+    if not params:
+        raise SystemExit(f"{BASELINES_FILE} is missing: run with --tune first")
+    model_paths = args.model or [
+        shipped_model_path(n) for n in ("bra", "eld_paper", "eld") if os.path.exists(shipped_model_path(n))
+    ]
+    models = {}
+    for path in model_paths:
+        denoiser = load_model(path)
+        models[denoiser.name] = (denoiser, denoiser.name == "eld")  # the add-on's default path enforces lengths
+    subjects = set(args.subjects.split(",")) if args.subjects else None
+    takes = load_takes(args.data, subjects, args.quick)
+    protocols = [p for p in PROTOCOLS if not args.quick or p.name in QUICK]
+    print(
+        f"{len(takes)} takes, {sum(len(t[3]) for t in takes)} frames; methods: "
+        f"{['noisy', *baselines.METHODS, *models]}",
+        flush=True,
+    )
+    cells: dict[tuple, Cell] = {}
+    figure_case = None
+    for protocol in protocols:
+        start = time.time()
+        for name, _subject, motion_type, truth, fps in takes:
+            noisy, missing = corrupt(truth, protocol, take_seed(name, protocol))
+            rest = bone_lengths(truth[:1])[0]
+            estimates = run_methods(noisy, missing, fps, rest, params.get(protocol.name, {}), models)
+            for method, estimate in estimates.items():
+                for group in (motion_type, "all"):
+                    cells.setdefault((protocol.name, group, method), Cell()).add(estimate, truth, missing, fps)
+            if protocol.name == "gap120" and figure_case is None and motion_type == "walking":
+                figure_case = (name, truth, noisy, estimates)
+        print(f"  {protocol.name}: {time.time() - start:.1f} s", flush=True)
+    by_name = {p.name: p for p in protocols}
+    records = []
+    for (pname, group, method), cell in cells.items():
+        p = by_name[pname]
+        records.append(
+            dict(
+                protocol=pname,
+                snr_db=p.snr_db,
+                gap_frames=p.gap_frames,
+                sigma_cm=p.sigma_cm,
+                motion_type=group,
+                method=method,
+                **cell.record(),
+            )
+        )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps(records, indent=1))
+    (out / "results.md").write_text(markdown(records, protocols))
+    if figure_case is not None:
+        plots(figure_case, out)
+    print(f"wrote {out / 'results.json'}, {out / 'results.md'}")
+    return records
+
+
+def markdown(records: list[dict], protocols: list[Protocol]) -> str:
+    index = {(r["protocol"], r["motion_type"], r["method"]): r for r in records}
+    types = sorted({r["motion_type"] for r in records} - {"all"}) + ["all"]
+    methods = list(dict.fromkeys(r["method"] for r in records))
+    lines = [
+        "# Evaluation results",
+        "",
+        "RMSE (eq. 5) and BLE (eq. 6) in cm; lower is better. Best learned/classical per column in bold.",
+        "",
+    ]
+    groups = [
+        ("Table 1-2: jitter at SNR (dB)", [p for p in protocols if p.kind == "snr"]),
+        ("Table 3-4: left-knee (lShin) gap of N frames at SNR 20", [p for p in protocols if p.kind == "gap"]),
+        ("Realistic corruptions", [p for p in protocols if p.kind in ("jitter_cm", "spikes", "occlusion")]),
+    ]
+    for metric in ("rmse_cm", "ble_cm", "masked_rmse_cm"):
+        for title, group in groups:
+            if not group or (metric == "masked_rmse_cm" and title.startswith("Table 1")):
+                continue
+            lines += [f"## {title}: {metric}", ""]
+            header = "| method | " + " | ".join(f"{t} {p.name}" for t in types for p in group) + " |"
+            lines += [header, "|" + "---|" * (1 + len(types) * len(group))]
+            best = {}
+            for t in types:
+                for p in group:
+                    vals = [
+                        index[(p.name, t, m)][metric]
+                        for m in methods
+                        if (p.name, t, m) in index and index[(p.name, t, m)][metric] is not None and m != "noisy"
+                    ]
+                    best[(t, p.name)] = min(vals) if vals else None
+            for m in methods:
+                row = []
+                for t in types:
+                    for p in group:
+                        r = index.get((p.name, t, m))
+                        v = None if r is None else r[metric]
+                        cell = "-" if v is None else f"{v:.2f}"
+                        row.append(f"**{cell}**" if v is not None and v == best[(t, p.name)] else cell)
+                lines.append(f"| {m} | " + " | ".join(row) + " |")
+            lines.append("")
+    fast = [r for r in records if r["motion_type"] in FAST_TYPES and r["protocol"] in ("snr20", "jitter1cm")]
+    if fast:
+        lines += [
+            "## Fast motion kept: peak wrist speed, cleaned / clean",
+            "",
+            "| protocol | motion | method | ratio |",
+            "|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['protocol']} | {r['motion_type']} | {r['method']} | {r['peak_speed_ratio']:.3f} |" for r in fast
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def plots(case, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    name, truth, noisy, estimates = case
+    fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
+    for method in ("noisy", "butterworth", "pchip", "svt", "bra", "eld_paper", "eld"):
+        if method in estimates:
+            per_frame = np.sqrt(np.mean((estimates[method] - truth) ** 2, axis=(1, 2)))
+            ax.plot(per_frame, lw=1.0, label=method)
+    ax.set(
+        title=f"RMSE per frame, {name}, left knee missing 120 of every 120 frames... (gap 120, SNR 20)",
+        xlabel="frame",
+        ylabel="RMSE (cm)",
+    )
+    ax.legend(ncol=4)
+    fig.savefig(out / "fig8_rmse_per_frame_gap120.png", dpi=100)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(10, 4), constrained_layout=True)
+    k = LEFT_KNEE
+    ax.plot(noisy[:, k, 1], color="tab:red", lw=0.8, label="input (gap = missing)")
+    for method in ("pchip", "eld"):
+        if method in estimates:
+            ax.plot(estimates[method][:, k, 1], lw=1.2, label=method)
+    ax.plot(truth[:, k, 1], color="black", ls="--", lw=1.0, label="clean")
+    ax.set(title=f"Left knee height, {name} (gap 120, SNR 20)", xlabel="frame", ylabel="height (cm)")
+    ax.legend()
+    fig.savefig(out / "trajectory_before_after.png", dpi=100)
+    plt.close(fig)
+
+
+def tune(args) -> dict:
+    """Grid-search each baseline per protocol on the validation subjects; save to baselines.json."""
+    takes = load_takes(args.data, set(SPLIT["val"]), quick=False)
+    print(f"tuning on {len(takes)} validation takes of subjects {SPLIT['val']}", flush=True)
+    result = {}
+    for protocol in PROTOCOLS:
+        result[protocol.name] = {}
+        corrupted = [(corrupt(t[3], protocol, take_seed(t[0], protocol)), t) for t in takes]
+        for name, (function, grid) in baselines.METHODS.items():
+            if not grid:
+                continue
+            ((key, values),) = grid.items()
+            scores = []
+            for value in values:
+                sq = n = 0.0
+                for (noisy, _missing), (_n, _s, _m, truth, fps) in corrupted:
+                    kwargs = {key: value, **({"fps": fps} if name == "butterworth" else {})}
+                    est = function(noisy, **kwargs)
+                    sq += float(np.sum((est - truth) ** 2))
+                    n += truth.size
+                scores.append(np.sqrt(sq / n))
+            result[protocol.name][name] = {key: values[int(np.argmin(scores))]}
+        print(f"  {protocol.name}: {result[protocol.name]}", flush=True)
+    BASELINES_FILE.write_text(json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"))
+    parser.add_argument("--out", default="out/eval")
+    parser.add_argument("--model", action="append", help="an .onnx model (repeat); default: the shipped ones")
+    parser.add_argument("--subjects", default=None, help="comma-separated subjects to evaluate (default: all)")
+    parser.add_argument("--quick", action="store_true", help="one take per motion type, three protocols")
+    parser.add_argument("--tune", action="store_true", help="re-tune the baselines on the validation subjects")
+    args = parser.parse_args(argv)
+    if args.tune:
+        tune(args)
+        return 0
+    evaluate(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = ["PROTOCOLS", "Protocol", "asdict", "corrupt", "evaluate", "main", "tune"]

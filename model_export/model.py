@@ -1,0 +1,161 @@
+"""ELD: a per-frame encoder, an LSTNet over time, a per-frame decoder (the paper's section 3.2).
+
+    x (batch, frames, 3*joints)
+      -> encoder: Linear 3J->128->256->512 per frame (ReLU, dropout)
+      -> LSTNet: Conv1d(512 -> 48 filters, kernel 2) over time, ReLU
+                 GRU(48 -> 512) over all frames                  (the recurrent layer)
+                 GRU(48 -> 512) over each of the p interleaved    (the recurrent-skip layer,
+                   phases t = phi, phi+p, phi+2p, ... then re-interleaved   "time-span p")
+      -> decoder: Linear (512 + 512)->256->128->3J per frame, tanh
+
+Reading of the paper. The reference LSTNet (Lai et al., laiguokun/LSTNet) forecasts one vector per
+window: it keeps the GRU's last state and runs its skip-GRU over the last ``pt * p`` conv steps,
+``pt = (window - kernel) // p``. With the paper's "time-step 5" as the window, kernel 2 and p = 5,
+``pt = 0`` and the skip path would be empty, so the numbers cannot be taken literally. We read
+"time-step 5" as the recurrent-skip layer's period (the number of interleaved phases, p = 5) and
+take the window from the paper's own 120-frame segments. For denoising, the model is sequence to
+sequence: the GRU's whole output sequence is kept; the skip-GRU runs over the p phases of the
+whole window (each phase a sequence of window / p steps) and its outputs are put back in frame
+order, so every frame gets both a recurrent and a recurrent-skip feature. The convolution is
+padded to keep the window length (on the left, causal, as in LSTNet; on both sides when
+``bidirectional``). The decoder's input is the concatenation of the two features (the reference's
+``Linear(hidR + skip * hidS, m)`` applied per frame). The highway (autoregressive) part of LSTNet
+is not in the paper and is left out of ``eld_paper``; the ``residual`` option plays its role.
+
+``ELDConfig`` holds every choice; :data:`CONFIGS` names the paper-faithful model ``eld_paper``, the
+improved default ``eld`` and the BRA-style bidirectional recurrent autoencoder ``bra``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class ELDConfig:
+    arch: str = "eld"  # "eld" (encoder, LSTNet, decoder) or "bra" (bidirectional recurrent autoencoder)
+    n_joints: int = 22  # model joints (eld_blender.core.jointset.MODEL_JOINTS); the paper has 31
+    window: int = 120  # frames per window: the paper's 120-frame segments
+    encoder_dims: tuple[int, ...] = (128, 256, 512)  # paper: 93 -> 128 -> 256 -> 512
+    conv_filters: int = 48  # paper: 48 filters
+    conv_kernel: int = 2  # paper: kernel 2 (x 93 inputs, i.e. over all features)
+    rnn_hidden: int = 512  # paper: 512 hidden units in the recurrent layer
+    skip: int = 5  # paper: time-span p = 5 (our reading of "time-step 5" too)
+    skip_hidden: int = 512  # paper: 512 hidden units in the recurrent-skip layer
+    decoder_dims: tuple[int, ...] = (256, 128)  # paper: -> 256 -> 128 -> 93
+    dropout: float = 0.5  # paper: 0.5
+    bidirectional: bool = False  # paper: causal recurrent layers
+    mask_input: bool = False  # add one 0/1 "missing" channel per joint to the input
+    residual: bool = False  # predict a correction added to the (gap-filled) input, not the pose itself
+    bra_hidden: int = 512  # bra only: GRU width
+
+    @property
+    def n_inputs(self) -> int:
+        return 3 * self.n_joints + (self.n_joints if self.mask_input else 0)
+
+    @property
+    def n_outputs(self) -> int:
+        return 3 * self.n_joints
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> ELDConfig:
+        values = dict(values)
+        for key in ("encoder_dims", "decoder_dims"):
+            if key in values:
+                values[key] = tuple(values[key])
+        return cls(**values)
+
+
+CONFIGS: dict[str, ELDConfig] = {
+    "eld_paper": ELDConfig(),
+    "eld": ELDConfig(bidirectional=True, mask_input=True, residual=True),
+    "bra": ELDConfig(arch="bra", mask_input=False, residual=False),
+}
+
+
+def _mlp(dims: list[int], dropout: float, last_activation: bool) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i, (a, b) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
+        layers.append(nn.Linear(a, b))
+        if i < len(dims) - 2 or last_activation:
+            layers += [nn.ReLU(), nn.Dropout(dropout)]
+    return nn.Sequential(*layers)
+
+
+class LSTNet(nn.Module):
+    """Convolution, recurrent and recurrent-skip layers, sequence to sequence."""
+
+    def __init__(self, cfg: ELDConfig, n_features: int):
+        super().__init__()
+        if cfg.window % cfg.skip:
+            raise ValueError(f"window {cfg.window} must be a multiple of skip {cfg.skip}")
+        self.cfg = cfg
+        self.conv = nn.Conv1d(n_features, cfg.conv_filters, cfg.conv_kernel)
+        directions = 2 if cfg.bidirectional else 1
+        self.gru = nn.GRU(
+            cfg.conv_filters, cfg.rnn_hidden // directions, batch_first=True, bidirectional=cfg.bidirectional
+        )
+        self.skip_gru = nn.GRU(
+            cfg.conv_filters, cfg.skip_hidden // directions, batch_first=True, bidirectional=cfg.bidirectional
+        )
+        self.dropout = nn.Dropout(cfg.dropout)
+        self.out_features = cfg.rnn_hidden + cfg.skip_hidden
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:  # (batch, frames, features)
+        cfg = self.cfg
+        k = cfg.conv_kernel - 1
+        pad = (k // 2, k - k // 2) if cfg.bidirectional else (k, 0)
+        c = nn.functional.pad(h.transpose(1, 2), pad)
+        c = self.dropout(torch.relu(self.conv(c))).transpose(1, 2)  # (batch, frames, filters)
+        r, _ = self.gru(c)
+        batch, frames = c.shape[0], cfg.window  # constant sizes keep the ONNX graph static but for batch
+        phases = c.reshape(batch, frames // cfg.skip, cfg.skip, cfg.conv_filters)
+        phases = phases.permute(0, 2, 1, 3).reshape(batch * cfg.skip, frames // cfg.skip, cfg.conv_filters)
+        s, _ = self.skip_gru(phases)
+        s = s.reshape(batch, cfg.skip, frames // cfg.skip, cfg.skip_hidden).permute(0, 2, 1, 3)
+        s = s.reshape(batch, frames, cfg.skip_hidden)
+        return self.dropout(torch.cat([r, s], dim=-1))
+
+
+class ELD(nn.Module):
+    """Input (batch, window, n_inputs) in model space; output (batch, window, 3*joints) in [-1, 1]."""
+
+    def __init__(self, cfg: ELDConfig):
+        super().__init__()
+        self.cfg = cfg
+        if cfg.arch == "eld":
+            self.encoder = _mlp([cfg.n_inputs, *cfg.encoder_dims], cfg.dropout, last_activation=True)
+            self.temporal = LSTNet(cfg, cfg.encoder_dims[-1])
+            features = self.temporal.out_features
+        elif cfg.arch == "bra":
+            # BRA-style: per-frame encoder, a bidirectional recurrent layer, per-frame decoder
+            self.encoder = _mlp([cfg.n_inputs, *cfg.encoder_dims], cfg.dropout, last_activation=True)
+            self.temporal = nn.GRU(cfg.encoder_dims[-1], cfg.bra_hidden // 2, batch_first=True, bidirectional=True)
+            features = cfg.bra_hidden
+        else:
+            raise ValueError(f"unknown arch {cfg.arch!r}")
+        self.decoder = _mlp([features, *cfg.decoder_dims, cfg.n_outputs], cfg.dropout, last_activation=False)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.encoder(x)
+        if self.cfg.arch == "bra":
+            h, _ = self.temporal(h)
+        else:
+            h = self.temporal(h)
+        y = self.decoder(h)
+        if self.cfg.residual:
+            y = y + x[..., : self.cfg.n_outputs]
+        return torch.tanh(y)
+
+
+def build(cfg: ELDConfig) -> ELD:
+    return ELD(cfg)
+
+
+__all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "build", "field", "replace"]

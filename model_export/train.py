@@ -1,0 +1,208 @@
+"""Train ELD (or the BRA comparator) on the CMU takes, split by subject.
+
+    python -m model_export.train --config eld --out checkpoints/eld.pt
+    python -m model_export.train --config eld_paper --out checkpoints/eld_paper.pt
+    python -m model_export.train --smoke --out /tmp/smoke.pt      # < 1 minute, for the tests
+
+Corruption is sampled on the fly (jitter over a range of SNR and sigma, gaps, occlusions, spikes),
+so every epoch sees new noise on the same clean windows. The loss is the paper's eq. 4:
+0.98 x position (mean squared error) + 0.02 x bone length (mean absolute error), in model space.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from dataclasses import asdict, replace
+
+import numpy as np
+import torch
+
+from eld_blender.core.jointset import MODEL_PARENTS
+from eld_blender.core.pipeline import PipelineSettings
+
+from .data import (
+    SPLIT,
+    Augment,
+    corrupt,
+    epoch_windows,
+    load_split,
+    make_example,
+    reference_bone_lengths,
+    sample_window,
+)
+from .model import CONFIGS, ELDConfig, build
+
+# ----------------------------------------------------------------------------- defaults
+DEFAULTS = dict(
+    config="eld",  # a name in model.CONFIGS
+    data_dir=os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "cmu"),
+    out="checkpoints/eld.pt",
+    epochs=0,  # 0: the config's own (TRAINING); paper: 30
+    batch_size=96,  # paper: 96
+    lr=1e-3,  # Adam
+    hop=60,  # training windows start every `hop` frames (random phase each epoch)
+    seed=0,
+    threads=2,
+    smoke=False,
+)
+# Per-config training choices beyond the model itself (the paper's model gets none of them).
+TRAINING = {
+    "eld_paper": dict(fill="zero", heading=False, augment=Augment(), dropout=None, epochs=30),
+    "eld": dict(
+        fill="interpolate",
+        heading=True,
+        augment=Augment(mirror=True, bone_scale=0.1, speed=0.2),
+        dropout=0.1,
+        epochs=60,
+    ),
+    "bra": dict(fill="zero", heading=False, augment=Augment(), dropout=None, epochs=30),
+}
+POSITION_WEIGHT, BONE_WEIGHT = 0.98, 0.02  # paper, eq. 4
+VERSION = "0.1.0"
+# -----------------------------------------------------------------------------
+
+
+def loss_terms(pred: torch.Tensor, target: torch.Tensor, parents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Position MSE and bone-length MAE, both in model space. (batch, window, 3J) tensors."""
+    b, t, _ = pred.shape
+    p = pred.reshape(b, t, -1, 3)
+    g = target.reshape(b, t, -1, 3)
+    position = torch.mean((p - g) ** 2)
+    child = torch.arange(1, p.shape[2])
+    parent = parents[1:]
+    pred_len = torch.linalg.norm(p[:, :, child] - p[:, :, parent], dim=-1)
+    true_len = torch.linalg.norm(g[:, :, child] - g[:, :, parent], dim=-1)
+    return position, torch.mean(torch.abs(pred_len - true_len))
+
+
+def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None):
+    pairs = epoch_windows(takes, settings.window, hop, rng)
+    for i in range(0, len(pairs), batch_size):
+        xs, ys = [], []
+        for k, (take_index, start) in enumerate(pairs[i : i + batch_size]):
+            local = rng if fixed_corruption_seed is None else np.random.default_rng(fixed_corruption_seed + i + k)
+            clean = sample_window(takes[take_index], start, settings.window, aug, local)
+            noisy, missing = corrupt(clean, local)
+            x, y = make_example(clean, noisy, missing, settings, reference)
+            xs.append(x)
+            ys.append(y)
+        yield torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
+
+
+def evaluate_loss(model, takes, settings, reference, hop, parents) -> tuple[float, float]:
+    """Validation loss and position RMSE in cm (reference body), with a fixed corruption seed."""
+    model.eval()
+    total, sq, count, windows = 0.0, 0.0, 0, 0
+    rng = np.random.default_rng(1234)
+    with torch.no_grad():
+        for x, y in batches(takes, settings, reference, Augment(), rng, 256, hop, fixed_corruption_seed=99):
+            pred = model(x)
+            position, bone = loss_terms(pred, y, parents)
+            total += float(POSITION_WEIGHT * position + BONE_WEIGHT * bone) * len(x)
+            sq += float(torch.sum((pred - y) ** 2))
+            count += y.numel()
+            windows += len(x)
+    model.train()
+    rmse_cm = float(np.sqrt(sq / count)) * settings.coordinate_scale_cm
+    return total / max(1, windows), rmse_cm
+
+
+def train(args: argparse.Namespace) -> dict:
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    choices = TRAINING[args.config]
+    cfg: ELDConfig = CONFIGS[args.config]
+    if choices["dropout"] is not None:
+        cfg = replace(cfg, dropout=choices["dropout"])
+    limit = 2 if args.smoke else None
+    t0 = time.time()
+    train_takes = load_split(args.data_dir, SPLIT["train"], limit=limit)
+    val_takes = load_split(args.data_dir, SPLIT["val"], limit=1 if args.smoke else None)
+    reference = reference_bone_lengths(train_takes)
+    settings = PipelineSettings(
+        window=cfg.window,
+        fill=choices["fill"],
+        mask_input=cfg.mask_input,
+        heading=choices["heading"],
+        reference_bone_lengths_cm=tuple(float(v) for v in reference),
+    )
+    frames = sum(len(t.positions) for t in train_takes)
+    print(
+        f"config {args.config}: {len(train_takes)} train takes ({frames} frames), {len(val_takes)} val takes; "
+        f"data loaded in {time.time() - t0:.1f} s",
+        flush=True,
+    )
+    model = build(cfg)
+    print(f"parameters: {sum(p.numel() for p in model.parameters()):,}", flush=True)
+    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
+    parents = torch.as_tensor(MODEL_PARENTS)
+    epochs = 1 if args.smoke else (args.epochs or choices["epochs"])
+    batch_size = 8 if args.smoke else args.batch_size
+    history, best = [], None
+    for epoch in range(1, epochs + 1):
+        start = time.time()
+        losses = []
+        for step, (x, y) in enumerate(
+            batches(train_takes, settings, reference, choices["augment"], rng, batch_size, args.hop)
+        ):
+            if args.smoke and step >= 3:
+                break
+            position, bone = loss_terms(model(x), y, parents)
+            loss = POSITION_WEIGHT * position + BONE_WEIGHT * bone
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            optimizer.step()
+            losses.append(float(loss.detach()))
+        seconds = time.time() - start
+        val_loss, val_rmse = evaluate_loss(model, val_takes, settings, reference, 120, parents)
+        history.append(
+            dict(
+                epoch=epoch, train_loss=float(np.mean(losses)), val_loss=val_loss, val_rmse_cm=val_rmse, seconds=seconds
+            )
+        )
+        print(
+            f"epoch {epoch:3d}  train {np.mean(losses):.5f}  val {val_loss:.5f}  val RMSE {val_rmse:.2f} cm  "
+            f"{seconds:.1f} s/epoch",
+            flush=True,
+        )
+        if best is None or val_rmse < best["val_rmse_cm"]:
+            best = dict(history[-1], state_dict={k: v.detach().clone() for k, v in model.state_dict().items()})
+    checkpoint = {
+        "model_args": cfg.to_dict(),
+        "config_name": args.config,
+        "state_dict": best["state_dict"],
+        "pipeline": asdict(settings),
+        "subjects": {k: list(v) for k, v in SPLIT.items()},
+        "training": dict(vars(args), augment=asdict(choices["augment"]), best_epoch=best["epoch"]),
+        "history": history,
+        "version": VERSION,
+    }
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    torch.save(checkpoint, args.out)
+    print(
+        f"saved {args.out} (best epoch {best['epoch']}, val RMSE {best['val_rmse_cm']:.2f} cm, "
+        f"{np.mean([h['seconds'] for h in history]):.1f} s/epoch, total {time.time() - t0:.0f} s)",
+        flush=True,
+    )
+    return checkpoint
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for key, value in DEFAULTS.items():
+        if isinstance(value, bool):
+            parser.add_argument(f"--{key.replace('_', '-')}", action="store_true", default=value)
+        else:
+            parser.add_argument(f"--{key.replace('_', '-')}", type=type(value), default=value)
+    args = parser.parse_args(argv)
+    if args.config not in CONFIGS:
+        parser.error(f"--config must be one of {sorted(CONFIGS)}")
+    return args
+
+
+if __name__ == "__main__":
+    train(parse_args())

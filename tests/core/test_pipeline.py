@@ -1,0 +1,62 @@
+"""The shared denoising pipeline: exact for an identity model, gap filling, heading turns."""
+
+import numpy as np
+import pytest
+
+from eld_blender.core.cmu import take_model_positions
+from eld_blender.core.corruption import gap_mask
+from eld_blender.core.jointset import LEFT_KNEE
+from eld_blender.core.pipeline import (
+    PipelineSettings,
+    denoise_positions,
+    fill_missing,
+    heading_yaw,
+    window_inputs,
+    yaw_matrix,
+)
+
+
+def identity(windows):
+    return windows[..., :66]
+
+
+@pytest.fixture(scope="module")
+def dance(cmu_dir):
+    return take_model_positions(cmu_dir / "05_06.bvh.gz")[0]
+
+
+@pytest.mark.parametrize("heading", [False, True])
+@pytest.mark.parametrize("n_frames", [50, 120, 331])
+def test_identity_model_returns_the_take(dance, heading, n_frames):
+    take = dance[:n_frames]
+    settings = PipelineSettings(heading=heading, mask_input=True)
+    out = denoise_positions(take, np.zeros(take.shape[:2], bool), identity, settings, body_scale=1.1)
+    np.testing.assert_allclose(out, take, atol=1e-4)  # float32 model space
+
+
+def test_heading_turn_faces_the_hips_forward(dance):
+    for start in range(0, len(dance) - 120, 97):
+        window = dance[start : start + 120] - dance[start : start + 120, :1]
+        turned = np.einsum("ab,tjb->tja", yaw_matrix(heading_yaw(window)), window)
+        assert abs(heading_yaw(turned)) < 1e-9
+
+
+def test_fill_modes_and_mask_channels(dance):
+    mask = gap_mask(len(dance), 22, LEFT_KNEE, 30, np.random.default_rng(0))
+    holed = np.where(mask[..., None], np.nan, dance)
+    filled = fill_missing(holed, mask, "interpolate")
+    assert np.isfinite(filled).all()
+    assert np.abs(filled[mask] - dance[mask]).mean() < 5.0  # a 30-frame knee gap bridged linearly, cm
+    zero = fill_missing(holed, mask, "zero")
+    assert np.isnan(zero[mask]).all()
+    inputs, root, _ = window_inputs(holed, mask, PipelineSettings(mask_input=True, fill="zero"))
+    assert inputs.shape[-1] == 88 and np.isfinite(inputs).all()
+    frames = np.flatnonzero(mask[:120, LEFT_KNEE])
+    assert (inputs[0, frames, 66 + LEFT_KNEE] == 1).all() and (inputs[0, frames, 3 * LEFT_KNEE] == 0).all()
+
+
+def test_a_take_with_no_root_at_all_is_refused(dance):
+    mask = np.zeros(dance.shape[:2], bool)
+    mask[:, 0] = True
+    with pytest.raises(ValueError, match="root"):
+        fill_missing(dance, mask, "zero")
