@@ -49,7 +49,11 @@ class ELDConfig:
     dropout: float = 0.5  # paper: 0.5
     bidirectional: bool = False  # paper: causal recurrent layers
     mask_input: bool = False  # add one 0/1 "missing" channel per joint to the input
-    residual: bool = False  # predict a correction added to the (gap-filled) input, not the pose itself
+    residual: bool = False  # predict a correction added to the (gap-filled) input, not the pose; no tanh
+    # Adaptive smoothing (ours): the gap-filled input is smoothed by fixed Gaussian kernels of these
+    # widths (frames); the decoder mixes them per frame and joint (softmax weights) and adds a
+    # correction. The encoder also sees each scale's residual, which shows the noise level. () = off.
+    smoothing_scales: tuple[float, ...] = ()
     bra_hidden: int = 512  # bra only: GRU width
 
     @property
@@ -66,7 +70,7 @@ class ELDConfig:
     @classmethod
     def from_dict(cls, values: dict) -> ELDConfig:
         values = dict(values)
-        for key in ("encoder_dims", "decoder_dims"):
+        for key in ("encoder_dims", "decoder_dims", "smoothing_scales"):
             if key in values:
                 values[key] = tuple(values[key])
         return cls(**values)
@@ -74,7 +78,7 @@ class ELDConfig:
 
 CONFIGS: dict[str, ELDConfig] = {
     "eld_paper": ELDConfig(),
-    "eld": ELDConfig(bidirectional=True, mask_input=True, residual=True),
+    "eld": ELDConfig(bidirectional=True, mask_input=True, residual=True, smoothing_scales=(0.5, 1.5, 3.0, 6.0, 12.0)),
     "bra": ELDConfig(arch="bra", mask_input=False, residual=False),
 }
 
@@ -123,35 +127,77 @@ class LSTNet(nn.Module):
         return self.dropout(torch.cat([r, s], dim=-1))
 
 
+class GaussianBank(nn.Module):
+    """Fixed Gaussian smoothing of each channel over time at several widths (replicate padding)."""
+
+    def __init__(self, scales: tuple[float, ...], channels: int):
+        super().__init__()
+        radius = int(round(3 * max(scales)))
+        t = torch.arange(-radius, radius + 1, dtype=torch.float32)
+        kernels = []
+        for sigma in scales:
+            k = torch.exp(-0.5 * (t / sigma) ** 2)
+            kernels.append(k / k.sum())
+        bank = torch.stack(kernels)  # (scales, taps)
+        self.register_buffer("weight", bank.repeat(channels, 1).unsqueeze(1))  # (channels*scales, 1, taps)
+        self.radius, self.channels, self.n_scales = radius, channels, len(scales)
+
+    def forward(self, pose: torch.Tensor) -> torch.Tensor:  # (batch, frames, channels)
+        b, t, c = pose.shape
+        x = nn.functional.pad(pose.transpose(1, 2), (self.radius, self.radius), mode="replicate")
+        x = x.repeat_interleave(self.n_scales, dim=1)  # (batch, channels*scales, frames+2r)
+        y = nn.functional.conv1d(x, self.weight, groups=self.channels * self.n_scales)
+        return y.reshape(b, c, self.n_scales, t).permute(0, 3, 2, 1)  # (batch, frames, scales, channels)
+
+
 class ELD(nn.Module):
     """Input (batch, window, n_inputs) in model space; output (batch, window, 3*joints) in [-1, 1]."""
 
     def __init__(self, cfg: ELDConfig):
         super().__init__()
         self.cfg = cfg
+        n_scales = len(cfg.smoothing_scales)
+        self.bank = GaussianBank(cfg.smoothing_scales, cfg.n_outputs) if n_scales else None
+        n_features = cfg.n_inputs + n_scales * cfg.n_outputs
+        extra_out = n_scales * cfg.n_joints
         if cfg.arch == "eld":
-            self.encoder = _mlp([cfg.n_inputs, *cfg.encoder_dims], cfg.dropout, last_activation=True)
+            self.encoder = _mlp([n_features, *cfg.encoder_dims], cfg.dropout, last_activation=True)
             self.temporal = LSTNet(cfg, cfg.encoder_dims[-1])
             features = self.temporal.out_features
         elif cfg.arch == "bra":
             # BRA-style: per-frame encoder, a bidirectional recurrent layer, per-frame decoder
-            self.encoder = _mlp([cfg.n_inputs, *cfg.encoder_dims], cfg.dropout, last_activation=True)
+            self.encoder = _mlp([n_features, *cfg.encoder_dims], cfg.dropout, last_activation=True)
             self.temporal = nn.GRU(cfg.encoder_dims[-1], cfg.bra_hidden // 2, batch_first=True, bidirectional=True)
             features = cfg.bra_hidden
         else:
             raise ValueError(f"unknown arch {cfg.arch!r}")
-        self.decoder = _mlp([features, *cfg.decoder_dims, cfg.n_outputs], cfg.dropout, last_activation=False)
+        self.decoder = _mlp(
+            [features, *cfg.decoder_dims, cfg.n_outputs + extra_out], cfg.dropout, last_activation=False
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        cfg = self.cfg
+        pose = x[..., : cfg.n_outputs]
+        smooth = None
+        if self.bank is not None:
+            smooth = self.bank(pose)  # (batch, frames, scales, 3J)
+            x = torch.cat([x, (pose.unsqueeze(2) - smooth).flatten(2)], dim=-1)
         h = self.encoder(x)
         if self.cfg.arch == "bra":
             h, _ = self.temporal(h)
         else:
             h = self.temporal(h)
         y = self.decoder(h)
-        if self.cfg.residual:
-            y = y + x[..., : self.cfg.n_outputs]
-        return torch.tanh(y)
+        correction = y[..., : cfg.n_outputs]
+        if smooth is not None:  # per frame and joint, a softmax mix of the smoothed tracks
+            b, t = y.shape[:2]
+            logits = y[..., cfg.n_outputs :].reshape(b, t, len(cfg.smoothing_scales), cfg.n_joints, 1)
+            weights = torch.softmax(logits, dim=2)
+            tracks = smooth.reshape(b, t, len(cfg.smoothing_scales), cfg.n_joints, 3)
+            return (weights * tracks).sum(dim=2).reshape(b, t, -1) + correction
+        if cfg.residual:  # a correction to the gap-filled input; a tanh here would squash large poses
+            return pose + correction
+        return torch.tanh(correction)
 
 
 def build(cfg: ELDConfig) -> ELD:

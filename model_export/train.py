@@ -42,39 +42,72 @@ DEFAULTS = dict(
     epochs=0,  # 0: the config's own (TRAINING); paper: 30
     batch_size=96,  # paper: 96
     lr=1e-3,  # Adam
-    hop=60,  # training windows start every `hop` frames (random phase each epoch)
+    hop=0,  # training windows start every `hop` frames (random phase each epoch); 0: the config's own
     seed=0,
     threads=2,
     smoke=False,
 )
 # Per-config training choices beyond the model itself (the paper's model gets none of them).
 TRAINING = {
-    "eld_paper": dict(fill="zero", heading=False, augment=Augment(), dropout=None, epochs=30),
+    "eld_paper": dict(
+        fill="zero",
+        heading=False,
+        augment=Augment(),
+        dropout=None,
+        epochs=30,
+        hop=30,
+        relative_loss=False,
+        cosine=False,
+    ),
     "eld": dict(
         fill="interpolate",
         heading=True,
         augment=Augment(mirror=True, bone_scale=0.1, speed=0.2),
         dropout=0.1,
-        epochs=60,
+        epochs=20,
+        hop=10,
+        relative_loss=True,
+        cosine=True,
     ),
-    "bra": dict(fill="zero", heading=False, augment=Augment(), dropout=None, epochs=30),
+    "bra": dict(
+        fill="zero",
+        heading=False,
+        augment=Augment(),
+        dropout=None,
+        epochs=30,
+        hop=30,
+        relative_loss=False,
+        cosine=False,
+    ),
 }
 POSITION_WEIGHT, BONE_WEIGHT = 0.98, 0.02  # paper, eq. 4
 VERSION = "0.1.0"
 # -----------------------------------------------------------------------------
 
 
-def loss_terms(pred: torch.Tensor, target: torch.Tensor, parents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Position MSE and bone-length MAE, both in model space. (batch, window, 3J) tensors."""
+# Relative loss: each window's error is divided by its input's error (plus this floor, 2 cm
+# in model units), so that clean-ish windows count as much as hopeless ones (SNR 1 dB is about 40 cm).
+RELATIVE_FLOOR = (2.0 / 120.0) ** 2
+
+
+def loss_terms(
+    pred: torch.Tensor, target: torch.Tensor, parents: torch.Tensor, inputs: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Position MSE and bone-length MAE, both in model space. (batch, window, 3J) tensors.
+    With ``inputs``, each window's terms are divided by that window's input position MSE."""
     b, t, _ = pred.shape
     p = pred.reshape(b, t, -1, 3)
     g = target.reshape(b, t, -1, 3)
-    position = torch.mean((p - g) ** 2)
+    position = torch.mean((p - g) ** 2, dim=(1, 2, 3))
     child = torch.arange(1, p.shape[2])
     parent = parents[1:]
     pred_len = torch.linalg.norm(p[:, :, child] - p[:, :, parent], dim=-1)
     true_len = torch.linalg.norm(g[:, :, child] - g[:, :, parent], dim=-1)
-    return position, torch.mean(torch.abs(pred_len - true_len))
+    bone = torch.mean(torch.abs(pred_len - true_len), dim=(1, 2))
+    if inputs is not None:
+        scale = torch.mean((inputs[..., : pred.shape[-1]] - target) ** 2, dim=(1, 2)) + RELATIVE_FLOOR
+        position, bone = position / scale, bone / scale.sqrt()
+    return position.mean(), bone.mean()
 
 
 def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None):
@@ -140,22 +173,31 @@ def train(args: argparse.Namespace) -> dict:
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
     parents = torch.as_tensor(MODEL_PARENTS)
     epochs = 1 if args.smoke else (args.epochs or choices["epochs"])
+    hop = args.hop or choices["hop"]
     batch_size = 8 if args.smoke else args.batch_size
+    steps_per_epoch = len(epoch_windows(train_takes, settings.window, hop, np.random.default_rng(0))) // batch_size
+    scheduler = (
+        torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, epochs * steps_per_epoch))
+        if choices["cosine"]
+        else None
+    )
     history, best = [], None
     for epoch in range(1, epochs + 1):
         start = time.time()
         losses = []
         for step, (x, y) in enumerate(
-            batches(train_takes, settings, reference, choices["augment"], rng, batch_size, args.hop)
+            batches(train_takes, settings, reference, choices["augment"], rng, batch_size, hop)
         ):
             if args.smoke and step >= 3:
                 break
-            position, bone = loss_terms(model(x), y, parents)
+            position, bone = loss_terms(model(x), y, parents, x if choices["relative_loss"] else None)
             loss = POSITION_WEIGHT * position + BONE_WEIGHT * bone
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             optimizer.step()
+            if scheduler is not None:
+                scheduler.step()
             losses.append(float(loss.detach()))
         seconds = time.time() - start
         val_loss, val_rmse = evaluate_loss(model, val_takes, settings, reference, 120, parents)

@@ -183,18 +183,22 @@ def parse_amc(text: str, skeleton: Skeleton, source: str = "", fps: float = 120.
     """Parse an AMC take for ``skeleton``. AMC files carry no frame rate; CMU captured at 120 fps."""
     lines = [ln.strip() for ln in text.splitlines()]
     body = [ln for ln in lines if ln and not ln.startswith(("#", ":"))]
-    tokens = np.array(" ".join(body).split())
-    if tokens.size == 0:
+    # A frame is a line holding only its number, then one "bone values..." line per bone.
+    markers = [k for k, ln in enumerate(body) if ln.isdigit()]
+    if not markers:
         raise ASFError(f"{source or 'AMC'}: no frames")
-    # The first frame fixes the per-frame layout: a frame number, then "bone values..." lines.
-    is_number = np.char.isdigit(tokens)
-    starts = np.flatnonzero(is_number & np.isin(tokens, [str(k) for k in (1, 2)]))
-    if len(starts) == 0:
-        raise ASFError(f"{source or 'AMC'}: no frame number")
-    frame_len = int(starts[1] - starts[0]) if len(starts) > 1 else tokens.size
-    if tokens.size % frame_len:
+    lines_per_frame = (markers[1] - markers[0]) if len(markers) > 1 else len(body) - markers[0]
+    if (
+        markers[0] != 0
+        or len(body) != len(markers) * lines_per_frame
+        or any(b - a != lines_per_frame for a, b in zip(markers[:-1], markers[1:], strict=True))
+    ):
         raise ASFError(f"{source or 'AMC'}: frames of unequal length (truncated file?)")
-    table = tokens.reshape(-1, frame_len)
+    tokens = np.array(" ".join(body).split())
+    frame_len = tokens.size // len(markers)
+    if tokens.size != frame_len * len(markers):
+        raise ASFError(f"{source or 'AMC'}: frames of unequal length (truncated file?)")
+    table = tokens.reshape(len(markers), frame_len)
     first = table[0]
     name_cols = [k for k in range(1, frame_len) if not _is_float(first[k])]
     if not np.all(table[:, name_cols] == first[name_cols]):

@@ -42,9 +42,9 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
     names: list[str] = []
     parents: list[int] = []
     offsets: list[list[float]] = []
-    orders: list[str] = []
-    rot_cols: list[list[int]] = []
-    pos_cols: list[list[int]] = []
+    orders: dict[int, str] = {}
+    rot_cols: dict[int, list[int]] = {}
+    pos_cols: dict[int, list[int]] = {}
     channel_names: list[str] = []
     end_sites: dict[int, list[float]] = {}
     stack: list[int] = []
@@ -94,10 +94,11 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                     else:
                         raise BVHError(f"{source}: unknown channel {name}")
                     channel_names.append(f"{names[joint]}:{name}")
-                rot_cols.append(rot)
-                pos_cols.append(pos)
-                # BVH lists rotations outermost first; Blender's order names the first applied.
-                orders.append(order[::-1] if len(order) == 3 else "XYZ")
+                rot_cols[joint], pos_cols[joint] = rot, pos
+                # BVH lists rotations outermost first; Blender's order names the first applied. Axes a
+                # joint does not rotate about are put last (their angle is 0, so their place is free).
+                applied = order[::-1]
+                orders[joint] = applied + "".join(a for a in "XYZ" if a not in applied)
                 i += 2 + count
             else:
                 raise BVHError(f"{source}: unexpected token {tok!r} in HIERARCHY")
@@ -106,10 +107,10 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
     except (IndexError, KeyError) as exc:
         raise BVHError(f"{source or 'BVH'}: malformed HIERARCHY ({exc})") from exc
     # A joint without a CHANNELS line animates nothing.
-    while len(rot_cols) < len(names):
-        rot_cols.append([-1, -1, -1])
-        pos_cols.append([-1, -1, -1])
-        orders.append("XYZ")
+    none = [-1, -1, -1]
+    rot_list = [rot_cols.get(j, none) for j in range(len(names))]
+    pos_list = [pos_cols.get(j, none) for j in range(len(names))]
+    order_list = tuple(orders.get(j, "XYZ") for j in range(len(names)))
 
     lines = motion_text.strip().split("\n")
     try:
@@ -142,9 +143,9 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         parents=parents_arr,
         offsets=offsets_arr,
         rest_rotations=np.broadcast_to(np.eye(3), (len(names), 3, 3)).copy(),
-        rotation_orders=tuple(orders),
-        rotation_channels=np.array(rot_cols, dtype=np.int64),
-        position_channels=np.array(pos_cols, dtype=np.int64),
+        rotation_orders=order_list,
+        rotation_channels=np.array(rot_list, dtype=np.int64).reshape(-1, 3),
+        position_channels=np.array(pos_list, dtype=np.int64).reshape(-1, 3),
         channel_names=tuple(channel_names),
         tail_offsets=tails,
     )

@@ -35,11 +35,13 @@ def snr_sigma_cm(
     """Noise sigma (cm) per frame and coordinate, (frames, joints, 3), for jitter at ``snr_db``."""
     relative = joint_positions - joint_positions[:, root_joint : root_joint + 1]
     seg = _segment_ids(len(joint_positions), segment_frames)
-    counts = np.bincount(seg)
     flat = (relative**2).reshape(len(relative), -1)
-    power = np.zeros((len(counts), flat.shape[1]))
-    np.add.at(power, seg, flat)
-    power /= counts[:, None]
+    finite = np.isfinite(flat)
+    power = np.zeros((seg[-1] + 1, flat.shape[1]))
+    counts = np.zeros_like(power)
+    np.add.at(power, seg, np.where(finite, flat, 0.0))
+    np.add.at(counts, seg, finite)
+    power /= np.maximum(counts, 1)  # missing coordinates do not count towards the signal
     sigma = np.sqrt(power / 10.0 ** (snr_db / 10.0))
     return sigma[seg].reshape(joint_positions.shape)
 
@@ -78,14 +80,15 @@ def gap_mask(
     segment_frames: int = SEGMENT_FRAMES,
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) missing mask: ``joint`` missing for ``gap_frames`` contiguous frames at a
-    random place inside every segment (a last, shorter segment gets a gap clipped to its length)."""
+    random place inside every segment (a last segment shorter than the gap is missing whole)."""
     if not 0 < gap_frames <= segment_frames:
         raise ValueError(f"gap_frames must be in 1..{segment_frames}")
     mask = np.zeros((n_frames, n_joints), dtype=bool)
     seg_starts = np.arange(0, n_frames, segment_frames)
-    offsets = rng.integers(0, segment_frames - gap_frames + 1, size=len(seg_starts))
+    seg_lengths = np.minimum(seg_starts + segment_frames, n_frames) - seg_starts
+    offsets = rng.integers(0, np.maximum(seg_lengths - gap_frames, 0) + 1)  # a gap fits inside its segment
     frames = (seg_starts + offsets)[:, None] + np.arange(gap_frames)[None, :]
-    seg_end = np.minimum(seg_starts + segment_frames, n_frames)[:, None]
+    seg_end = (seg_starts + seg_lengths)[:, None]
     frames = np.where(frames < seg_end, frames, -1)
     mask[frames[frames >= 0], joint] = True
     return mask

@@ -15,7 +15,6 @@ import numpy.typing as npt
 
 from .jointset import MODEL_PARENTS, ResolvedJointMap
 from .rotations import (
-    axis_angle_to_matrix,
     euler_to_matrix,
     matrix_to_euler,
     matrix_to_quaternion,
@@ -76,9 +75,10 @@ def solve_pose(
     Each joint whose head is mapped (and the root) is turned, in hierarchy order, so that the
     vectors to the next mapped points below it (its own mapped tail, and the heads of the nearest
     mapped descendants, reached through unmapped bones at their original local rotation) point at
-    their targets: first the smallest rotation that aims the longest of them, then a twist about
-    it that best fits the others. With one target, the original twist is kept. The root's
-    translation puts it on its target. Joints not mapped keep their original local transforms.
+    their targets: the least-squares rotation when they span a plane, else the smallest rotation
+    that aims them, which keeps the original twist. The root's translation puts it on its target
+    (frames where the root target is NaN keep the original translation). Joints not mapped keep
+    their original local transforms.
     """
     n_frames, n_joints = rotations.shape[:2]
     rotations = np.asarray(rotations, dtype=np.float64)
@@ -140,32 +140,33 @@ def solve_pose(
     return new_rot, translations
 
 
-def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
-    """(targets, frames, 3) vectors now and wanted -> (frames, 3, 3) rotation: swing, then twist.
+#: Below this ratio of the second to the first singular value, the targets are (nearly) on one line
+#: and cannot fix the twist: the joint is only swung, keeping its twist.
+WELL_POSED = 0.02
 
-    Targets that are NaN in a frame are ignored there; with none valid the rotation is identity.
+
+def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
+    """(targets, frames, 3) vectors now and wanted -> (frames, 3, 3) rotation taking one to the other.
+
+    Two or more targets that span a plane: the least-squares rotation (Kabsch, with a batched SVD).
+    One target, or targets on one line: the smallest rotation aiming their sum, so the joint keeps
+    its twist. Targets that are NaN in a frame are ignored there; with none valid, identity.
     """
     valid = np.all(np.isfinite(wanted), axis=-1) & (np.linalg.norm(current, axis=-1) > 1e-9)
-    wanted = np.where(valid[..., None], wanted, 0.0)
-    # Primary target per frame: the longest valid one (a stable choice, as lengths are rigid).
-    length = np.where(valid, np.linalg.norm(current, axis=-1), -1.0)
-    primary = np.argmax(length, axis=0)  # (frames,)
-    frames = np.arange(current.shape[1])
-    swing = rotation_between(current[primary, frames], wanted[primary, frames])
-    any_valid = valid.any(axis=0)
-    swing = np.where(any_valid[:, None, None], swing, np.eye(3))
+    have = np.where(valid[..., None], current, 0.0)
+    want = np.where(valid[..., None], wanted, 0.0)
+    swing = rotation_between(have.sum(axis=0), want.sum(axis=0))  # identity where nothing is valid
     if current.shape[0] == 1:
         return swing
-    axis = wanted[primary, frames]
-    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), 1e-12)
-    swung = np.einsum("fij,kfj->kfi", swing, current)
-    p_perp = swung - np.sum(swung * axis, -1, keepdims=True) * axis
-    q_perp = wanted - np.sum(wanted * axis, -1, keepdims=True) * axis
-    others = valid & (np.arange(current.shape[0])[:, None] != primary[None])
-    sin_sum = np.sum(np.where(others, np.sum(np.cross(p_perp, q_perp) * axis, -1), 0.0), axis=0)
-    cos_sum = np.sum(np.where(others, np.sum(p_perp * q_perp, -1), 0.0), axis=0)
-    angle = np.where(np.hypot(sin_sum, cos_sum) > 1e-12, np.arctan2(sin_sum, cos_sum), 0.0)
-    return axis_angle_to_matrix(axis, angle) @ swing
+    covariance = np.einsum("kfi,kfj->fij", have, want)
+    u, singular, vt = np.linalg.svd(covariance)
+    v = np.swapaxes(vt, -1, -2)
+    flip = np.sign(np.linalg.det(v @ np.swapaxes(u, -1, -2)))
+    correction = np.ones((len(flip), 3))
+    correction[:, 2] = np.where(flip == 0, 1.0, flip)
+    best = (v * correction[:, None, :]) @ np.swapaxes(u, -1, -2)
+    spread = singular[:, 1] > WELL_POSED * np.maximum(singular[:, 0], 1e-12)
+    return np.where(spread[:, None, None], best, swing)
 
 
 def rotations_to_mode(

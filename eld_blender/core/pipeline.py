@@ -103,14 +103,14 @@ def window_inputs(
     space = ModelSpace(body_scale=body_scale, coordinate_scale_cm=settings.coordinate_scale_cm)
     values, root = space.to_model(filled)
     relative = values.reshape(len(filled), -1, 3).astype(np.float64)
-    relative = np.where(np.isfinite(relative), relative, 0.0)  # "zero" fill: the paper's M ⊙ X
-    windows = split_windows(relative, settings.window, settings.hop)  # (W, T, J, 3)
+    windows = split_windows(relative, settings.window, settings.hop)  # (W, T, J, 3), NaN where unfilled
     if settings.heading:
-        yaws = np.array([heading_yaw(w) for w in windows])  # loops over windows
+        yaws = np.array([heading_yaw(w) for w in windows])  # loops over windows; missing hips do not count
         turns = yaw_matrix(yaws)
         windows = np.einsum("wab,wtjb->wtja", turns, windows)
     else:
         turns = np.broadcast_to(np.eye(3), (len(windows), 3, 3)).copy()
+    windows = np.where(np.isfinite(windows), windows, 0.0)  # "zero" fill: the paper's M ⊙ X
     channels = [windows.reshape(len(windows), settings.window, -1)]
     if settings.mask_input:
         channels.append(split_windows(missing.astype(np.float64), settings.window, settings.hop))

@@ -72,9 +72,18 @@ def matrix_to_euler(matrices: FloatArray, order: str, reference: FloatArray | No
     first[..., i], first[..., j], first[..., k] = a, b, c
     if reference is None:
         return first
-    second = np.empty_like(first)
-    second[..., i], second[..., j], second[..., k] = a + np.pi, np.pi - b, c + np.pi
     reference = np.asarray(reference, dtype=np.float64)
+    if not np.all(regular):
+        # At gimbal lock only a combination of the first and last angle is fixed: keep the first
+        # angle of the reference and solve the last one, so the curves do not spike to 0.
+        lock = ~regular
+        a_ref = np.broadcast_to(reference[..., i], lock.shape)[lock]
+        rest = m[lock] @ np.swapaxes(axis_rotation(i, a_ref), -1, -2) @ np.swapaxes(axis_rotation(j, b[lock]), -1, -2)
+        p, q = (k + 1) % 3, (k + 2) % 3
+        first[lock, i] = a_ref
+        first[lock, k] = np.arctan2(rest[:, q, p], rest[:, p, p])
+    second = np.empty_like(first)
+    second[..., i], second[..., j], second[..., k] = first[..., i] + np.pi, np.pi - b, first[..., k] + np.pi
     candidates = []
     for sol in (first, second):
         sol = sol + 2.0 * np.pi * np.round((reference - sol) / (2.0 * np.pi))

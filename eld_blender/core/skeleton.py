@@ -104,9 +104,13 @@ def local_transforms(motion: Motion) -> tuple[npt.NDArray, npt.NDArray]:
         joints = [j for j, o in enumerate(skel.rotation_orders) if o == order]
         rotations[:, joints] = euler_to_matrix(angles[:, joints], order)
     has_pos = np.any(skel.position_channels >= 0, axis=1)
-    translations = values[:, skel.position_channels] * skel.position_scale  # (frames, joints, 3)
-    # Position channels replace the rest offset: express them as a translation from it.
-    translations = np.where(has_pos[None, :, None], translations - skel.offsets[None], 0.0)
+    positions = values[:, skel.position_channels] * skel.position_scale  # (frames, joints, 3)
+    # An axis without a channel stays at the rest offset.
+    positions = np.where(skel.position_channels[None] >= 0, positions, skel.offsets[None])
+    # Position channels replace the rest offset (in the parent's frame): express them as a
+    # translation in the joint's rest frame, which the rest rotation then carries.
+    moved = np.einsum("jba,fjb->fja", skel.rest_rotations, positions - skel.offsets[None])
+    translations = np.where(has_pos[None, :, None], moved, 0.0)
     return translations, rotations
 
 

@@ -25,10 +25,10 @@ def test_every_amc_take_reads_with_its_subject_skeleton(cmu_dir, take, frames):
     assert motion.n_frames == frames
     positions = motion_positions(motion)
     assert np.isfinite(positions).all()
-    # a standing adult: head end 130-190 cm above the lowest toe, in every frame on average
-    head_end = positions[:, skel.index("head")] + 0  # head joint
+    # an adult: the base of the skull 110-190 cm above the lower toe joint, in the median frame
+    head = positions[:, skel.index("head"), 1]
     feet = np.minimum(positions[:, skel.index("ltoes"), 1], positions[:, skel.index("rtoes"), 1])
-    height = np.median(head_end[:, 1] - feet)
+    height = np.median(head - feet)
     assert 110 < height < 190, height
 
 

@@ -155,3 +155,46 @@ def test_written_bvh_reads_back_identically(cmu_dir, tmp_path, name):
     np.testing.assert_allclose(again.channels, motion.channels, atol=1e-6)
     assert np.abs(motion_positions(again) - motion_positions(motion)).max() < 1e-3
     assert not list(tmp_path.glob("*.part"))
+
+
+SYNTHETIC = """HIERARCHY
+ROOT a
+{
+  OFFSET 3 0 0
+  CHANNELS 4 Yposition Zrotation Xrotation Yrotation
+  JOINT b
+  {
+    OFFSET 0 10 0
+    JOINT c
+    {
+      OFFSET 0 10 0
+      CHANNELS 2 Xrotation Zrotation
+      End Site
+      {
+        OFFSET 0 5 0
+      }
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.1
+5 0 0 0 90 0
+7 0 0 0 0 90
+"""
+
+
+def test_joints_without_channels_and_partial_channel_sets():
+    from eld_blender.core.rotations import euler_to_matrix
+    from eld_blender.core.skeleton import local_transforms, motion_positions
+
+    motion = parse_bvh(SYNTHETIC)
+    skel = motion.skeleton
+    assert list(skel.rotation_channels[1]) == [-1, -1, -1]  # b has no CHANNELS line
+    assert list(skel.rotation_channels[2]) == [4, -1, 5]  # c's own columns, not b's
+    assert skel.rotation_orders[2][:2] == "ZX"  # "Xrotation Zrotation" means R = Rx @ Rz
+    translations, rotations = local_transforms(motion)
+    np.testing.assert_allclose(rotations[0, 2], euler_to_matrix(np.array([np.pi / 2, 0, 0]), "ZXY"), atol=1e-12)
+    positions = motion_positions(motion)
+    np.testing.assert_allclose(positions[:, 0], [[3, 5, 0], [3, 7, 0]], atol=1e-12)  # x stays at the offset
+    np.testing.assert_allclose(positions[0, 2], [3, 25, 0], atol=1e-12)

@@ -76,6 +76,14 @@ def test_knee_gap_is_one_contiguous_run_per_segment(gap):
         assert run[-1] - run[0] + 1 == gap
 
 
+@pytest.mark.parametrize("gap, expected_last", [(30, 30), (60, 50)])
+def test_last_short_segment_gets_a_gap_that_fits(gap, expected_last):
+    """650 frames: five full segments and a last one of 50 frames."""
+    for seed in range(20):
+        mask = gap_mask(650, 22, LEFT_KNEE, gap, np.random.default_rng(seed))
+        assert mask[600:, LEFT_KNEE].sum() == expected_last
+
+
 def test_gap_too_long_is_refused():
     with pytest.raises(ValueError):
         gap_mask(240, 22, 0, 121, np.random.default_rng(0))

@@ -7,7 +7,7 @@ from eld_blender.core.bvh import read_bvh
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.corruption import add_jitter_cm
 from eld_blender.core.geometry import mode_to_rotations, project_bone_lengths, rotations_to_mode, solve_pose
-from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS, MODEL_PARENTS, skeleton_model_positions
+from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS, skeleton_model_positions
 from eld_blender.core.metrics import rmse_cm
 from eld_blender.core.normalize import bone_lengths
 from eld_blender.core.rotations import euler_to_matrix, matrix_to_euler
@@ -138,4 +138,38 @@ def test_euler_reference_removes_a_360_degree_wrap():
     angles = np.stack([np.linspace(-3.0, 3.5, 50), np.zeros(50), np.zeros(50)], -1)  # passes +180 degrees
     values = matrix_to_euler(euler_to_matrix(angles, "XYZ"), "XYZ", reference=angles)
     np.testing.assert_allclose(values, angles, atol=1e-9)
-    assert MODEL_PARENTS[MODEL_JOINTS.index("rForeArm")] == MODEL_JOINTS.index("rShldr")
+
+
+def test_targets_missing_in_some_frames_do_not_make_the_pose_jump(cmu_dir):
+    motion, t, r = _take(cmu_dir, "02_01.bvh")
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)
+    target = truth.copy()  # reachable targets: a drop-out must change nothing
+    target[100, MODEL_JOINTS.index("abdomen")] = np.nan  # one target of the hip lost in one frame
+    target[150:160, MODEL_JOINTS.index("lThigh")] = np.nan
+    resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+    new_r, _ = solve_pose(motion.skeleton, r, t, target, resolved)
+    hip = motion.skeleton.index("hip")
+    assert _angle_between(new_r[:, hip], r[:, hip]).max() < 1e-4  # degrees: the pose stays put
+    got = skeleton_model_positions(motion.skeleton, new_r, t, CMU_BVH_JOINT_MAP)
+    assert np.nanmax(np.abs(got - truth)) < 1e-3
+
+
+def test_a_symmetric_rig_does_not_switch_sides_between_frames(cmu_dir):
+    """With the spine shortened, the thighs are the hip's longest targets and tie: the fit must not
+    flip between them from frame to frame (a per-frame 'aim the longest' would)."""
+    motion, t, r = _take(cmu_dir, "02_01.bvh")
+    skel = motion.skeleton
+    offsets = skel.offsets.copy()
+    offsets[skel.index("abdomen")] *= 0.2
+    from dataclasses import replace
+
+    short = replace(skel, offsets=offsets, tail_offsets=skel.tail_offsets)
+    truth = skeleton_model_positions(short, r, t, CMU_BVH_JOINT_MAP)
+    target = truth + np.array([0.0, 0.0, 1.5]) * np.linspace(0, 1, len(truth))[:, None, None]  # a smooth bias
+    target[:, 0] = truth[:, 0]
+    resolved = CMU_BVH_JOINT_MAP.resolve(skel.joint_names)
+    new_r, _ = solve_pose(short, r, t, target, resolved)
+    hip = skel.index("hip")
+    steps = _angle_between(new_r[:-1, hip], new_r[1:, hip])
+    own = _angle_between(r[:-1, hip], r[1:, hip])
+    assert steps.max() < own.max() + 0.5

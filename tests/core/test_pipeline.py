@@ -34,6 +34,21 @@ def test_identity_model_returns_the_take(dance, heading, n_frames):
     np.testing.assert_allclose(out, take, atol=1e-4)  # float32 model space
 
 
+def test_heading_is_where_the_toes_point(cmu_dir):
+    from eld_blender.core.jointset import MODEL_JOINTS
+
+    walk = take_model_positions(cmu_dir / "09_12.bvh.gz")[0]  # forward, backward, sideways
+    dance = walk
+    toes = dance[:, MODEL_JOINTS.index("lFoot_end")] - dance[:, MODEL_JOINTS.index("lFoot")]
+    toes += dance[:, MODEL_JOINTS.index("rFoot_end")] - dance[:, MODEL_JOINTS.index("rFoot")]
+    for start in range(0, len(dance) - 120, 120):
+        window = slice(start, start + 120)
+        yaw = heading_yaw(dance[window])
+        feet = toes[window].mean(axis=0)
+        feet_yaw = np.arctan2(feet[0], feet[2])
+        assert abs(np.angle(np.exp(1j * (yaw - feet_yaw)))) < np.radians(25)
+
+
 def test_heading_turn_faces_the_hips_forward(dance):
     for start in range(0, len(dance) - 120, 97):
         window = dance[start : start + 120] - dance[start : start + 120, :1]

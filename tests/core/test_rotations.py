@@ -46,6 +46,22 @@ def test_euler_with_reference_follows_the_reference_across_turns(order):
     assert np.abs(np.diff(back, axis=0)).max() < 0.1  # no flips between frames
 
 
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_gimbal_lock_follows_the_reference(order):
+    """Through gimbal lock the first and last angle trade off: the reference decides, no spike."""
+    i, j, k = ("XYZ".index(c) for c in order)
+    t = np.linspace(-1, 1, 41)
+    angles = np.zeros((41, 3))
+    angles[:, i] = 0.7 + 0.2 * t
+    angles[:, j] = np.pi / 2  # locked in every frame
+    angles[:, k] = 0.2 - 0.1 * t
+    matrices = euler_to_matrix(angles, order)
+    back = matrix_to_euler(matrices, order, reference=angles)
+    np.testing.assert_allclose(euler_to_matrix(back, order), matrices, atol=1e-9)
+    np.testing.assert_allclose(back[:, i], angles[:, i], atol=1e-9)
+    assert np.abs(np.diff(back, axis=0)).max() < 0.05
+
+
 def test_quaternions_round_trip_and_keep_the_reference_hemisphere():
     q = RNG.standard_normal((300, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
