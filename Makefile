@@ -64,6 +64,7 @@ models: venv
 
 evaluate: venv
 	$(PY) -m model_export.evaluate --subjects 02,05 --out out/eval
+	$(PY) -m model_export.report out/eval/results.json docs/RESULTS.md
 
 clean:
 	rm -rf $(VENV) $(VENV42) out build .pytest_cache .ruff_cache

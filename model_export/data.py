@@ -19,7 +19,7 @@ from eld_blender.core.corruption import (
     gap_mask,
     random_occlusion_mask,
 )
-from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS
+from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from eld_blender.core.normalize import ModelSpace, bone_lengths
 from eld_blender.core.pipeline import PipelineSettings, window_inputs
 
@@ -111,7 +111,9 @@ def corrupt(clean: npt.NDArray, rng: np.random.Generator) -> tuple[npt.NDArray, 
     missing = np.zeros((n_frames, n_joints), dtype=bool)
     if rng.random() < 0.5:
         joint = LEFT_KNEE if rng.random() < 0.5 else int(rng.integers(1, n_joints))
-        missing |= gap_mask(n_frames, n_joints, joint, int(rng.integers(10, min(120, n_frames) + 1)), rng)
+        # a third of the gaps cover the whole window (the paper's 120-frame gaps in 120-frame segments)
+        length = n_frames if rng.random() < 0.3 else int(rng.integers(10, n_frames + 1))
+        missing |= gap_mask(n_frames, n_joints, joint, min(length, 120), rng)
     if rng.random() < 0.3:
         missing |= random_occlusion_mask(n_frames, n_joints, rng, 3.0, 5, 60)
     if rng.random() < 0.2:
@@ -129,10 +131,13 @@ def make_example(
     """(input (window, channels), target (window, 3J)) for one window, through the add-on's preprocessing.
     The target is the clean pose relative to the clean root, in the same turned, normalised frame."""
     scale = float(np.sum(bone_lengths(clean[:1])[0]) / np.sum(reference_lengths))
-    inputs, _, turns = window_inputs(noisy, missing, settings, body_scale=scale)
+    inputs, frames = window_inputs(noisy, missing, settings, body_scale=scale)
     space = ModelSpace(body_scale=scale, coordinate_scale_cm=settings.coordinate_scale_cm)
-    target, _ = space.to_model(clean)
-    target = np.einsum("ab,tjb->tja", turns[0], target.reshape(len(clean), -1, 3)).reshape(len(clean), -1)
+    target, clean_root = space.to_model(clean)
+    target = target.reshape(len(clean), -1, 3).astype(np.float64)
+    if settings.root_track:  # the clean root's path about the noisy window's mean root
+        target[:, ROOT_JOINT] = (clean_root - frames.centres[0]) / (scale * settings.coordinate_scale_cm)
+    target = np.einsum("ab,tjb->tja", frames.turns[0], target).reshape(len(clean), -1)
     return inputs[0], target.astype(np.float32)
 
 

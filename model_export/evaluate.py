@@ -34,6 +34,12 @@ from . import baselines
 from .data import SPLIT
 
 BASELINES_FILE = Path(__file__).with_name("baselines.json")
+#: the learned comparator lives beside the offline code; the add-on ships eld and eld_paper
+DEFAULT_MODELS = (
+    str(Path(__file__).with_name("models") / "bra.onnx"),
+    shipped_model_path("eld_paper"),
+    shipped_model_path("eld"),
+)
 WRISTS = [MODEL_JOINTS.index("rHand"), MODEL_JOINTS.index("lHand")]
 FAST_TYPES = ("boxing", "martial")
 
@@ -159,9 +165,7 @@ def evaluate(args) -> list[dict]:
     params = json.loads(BASELINES_FILE.read_text()) if BASELINES_FILE.exists() else {}
     if not params:
         raise SystemExit(f"{BASELINES_FILE} is missing: run with --tune first")
-    model_paths = args.model or [
-        shipped_model_path(n) for n in ("bra", "eld_paper", "eld") if os.path.exists(shipped_model_path(n))
-    ]
+    model_paths = args.model or [p for p in DEFAULT_MODELS if os.path.exists(p)]
     models = {}
     for path in model_paths:
         denoiser = load_model(path)

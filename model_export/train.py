@@ -46,7 +46,19 @@ DEFAULTS = dict(
     seed=0,
     threads=2,
     smoke=False,
+    ablate="",  # comma-separated changes to undo from the config, for ablations: see ABLATIONS
 )
+# Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
+ABLATIONS = {
+    "no_bank": lambda cfg, ch: (replace(cfg, smoothing_scales=()), ch),
+    "no_heading": lambda cfg, ch: (cfg, dict(ch, heading=False)),
+    "no_augment": lambda cfg, ch: (cfg, dict(ch, augment=Augment())),
+    "no_relative": lambda cfg, ch: (cfg, dict(ch, relative_loss=False)),
+    "causal": lambda cfg, ch: (replace(cfg, bidirectional=False), ch),
+    "no_mask": lambda cfg, ch: (replace(cfg, mask_input=False), ch),
+    "zero_fill": lambda cfg, ch: (cfg, dict(ch, fill="zero")),
+    "no_root_track": lambda cfg, ch: (cfg, dict(ch, root_track=False)),
+}
 # Per-config training choices beyond the model itself (the paper's model gets none of them).
 TRAINING = {
     "eld_paper": dict(
@@ -58,6 +70,7 @@ TRAINING = {
         hop=30,
         relative_loss=False,
         cosine=False,
+        root_track=False,
     ),
     "eld": dict(
         fill="interpolate",
@@ -68,6 +81,7 @@ TRAINING = {
         hop=10,
         relative_loss=True,
         cosine=True,
+        root_track=True,
     ),
     "bra": dict(
         fill="zero",
@@ -78,6 +92,7 @@ TRAINING = {
         hop=30,
         relative_loss=False,
         cosine=False,
+        root_track=False,
     ),
 }
 POSITION_WEIGHT, BONE_WEIGHT = 0.98, 0.02  # paper, eq. 4
@@ -99,6 +114,9 @@ def loss_terms(
     p = pred.reshape(b, t, -1, 3)
     g = target.reshape(b, t, -1, 3)
     position = torch.mean((p - g) ** 2, dim=(1, 2, 3))
+    # bones hang from the root at the origin (with root_track the root's channels hold its path)
+    p = torch.cat([torch.zeros_like(p[:, :, :1]), p[:, :, 1:]], dim=2)
+    g = torch.cat([torch.zeros_like(g[:, :, :1]), g[:, :, 1:]], dim=2)
     child = torch.arange(1, p.shape[2])
     parent = parents[1:]
     pred_len = torch.linalg.norm(p[:, :, child] - p[:, :, parent], dim=-1)
@@ -150,6 +168,8 @@ def train(args: argparse.Namespace) -> dict:
     cfg: ELDConfig = CONFIGS[args.config]
     if choices["dropout"] is not None:
         cfg = replace(cfg, dropout=choices["dropout"])
+    for name in filter(None, args.ablate.split(",")):
+        cfg, choices = ABLATIONS[name](cfg, choices)
     limit = 2 if args.smoke else None
     t0 = time.time()
     train_takes = load_split(args.data_dir, SPLIT["train"], limit=limit)
@@ -160,6 +180,7 @@ def train(args: argparse.Namespace) -> dict:
         fill=choices["fill"],
         mask_input=cfg.mask_input,
         heading=choices["heading"],
+        root_track=choices["root_track"],
         reference_bone_lengths_cm=tuple(float(v) for v in reference),
     )
     frames = sum(len(t.positions) for t in train_takes)
@@ -243,6 +264,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.config not in CONFIGS:
         parser.error(f"--config must be one of {sorted(CONFIGS)}")
+    unknown = set(filter(None, args.ablate.split(","))) - set(ABLATIONS)
+    if unknown:
+        parser.error(f"unknown ablation {sorted(unknown)}; known: {sorted(ABLATIONS)}")
     return args
 
 

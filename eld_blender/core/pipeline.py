@@ -11,7 +11,9 @@ For each window of ``window`` frames (hop ``hop``):
 4. with ``mask_input`` on, one 0/1 channel per joint says which joints were missing;
 5. the model maps each window to root-relative coordinates; windows are cross-faded back.
 
-The root's own trajectory is carried through from the (filled) input.
+With ``root_track`` off, the root's own trajectory is carried through from the (filled) input. With
+it on, the root joint's channels (always 0 in root-relative coordinates) carry instead the root's
+path relative to the window's mean root position, and the model returns it cleaned.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ class PipelineSettings:
     fill: str = "zero"
     mask_input: bool = False
     heading: bool = False
+    root_track: bool = False
     joint_names: tuple[str, ...] = MODEL_JOINTS
     parents: tuple[int, ...] = tuple(int(p) for p in MODEL_PARENTS)
     reference_bone_lengths_cm: tuple[float, ...] = field(default=())
@@ -73,7 +76,11 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
 
 def heading_yaw(joint_positions: npt.NDArray) -> float:
     """Yaw (radians, about +Y) that turns the mean hip line's normal onto +Z."""
-    across = np.nanmean(joint_positions[:, LEFT_HIP] - joint_positions[:, RIGHT_HIP], axis=0)
+    across_frames = joint_positions[:, LEFT_HIP] - joint_positions[:, RIGHT_HIP]
+    seen = np.all(np.isfinite(across_frames), axis=-1)
+    if not seen.any():
+        return 0.0
+    across = across_frames[seen].mean(axis=0)
     # facing = across x up (left hip minus right hip points to the subject's left; Y is up)
     facing_x, facing_z = -across[2], across[0]
     if not np.isfinite(facing_x + facing_z) or np.hypot(facing_x, facing_z) < 1e-9:
@@ -90,20 +97,33 @@ def yaw_matrix(yaw: npt.NDArray | float) -> npt.NDArray:
     return m
 
 
+@dataclass(frozen=True)
+class WindowFrames:
+    """What :func:`window_outputs_to_positions` needs to undo :func:`window_inputs`."""
+
+    root: npt.NDArray[np.float64]  # (frames, 3) the filled input root, cm
+    turns: npt.NDArray[np.float64]  # (windows, 3, 3) heading turns
+    centres: npt.NDArray[np.float64]  # (windows, 3) mean input root per window, cm
+
+
 def window_inputs(
     joint_positions: npt.NDArray,  # (frames, joints, 3), NaN where missing
     missing_mask: npt.NDArray[np.bool_],  # (frames, joints)
     settings: PipelineSettings,
     body_scale: float = 1.0,
-) -> tuple[npt.NDArray[np.float32], npt.NDArray, npt.NDArray]:
-    """Model inputs (windows, window, channels) float32, the filled root trajectory (frames, 3) and the
-    per-window turn matrices (windows, 3, 3) that :func:`window_outputs_to_positions` undoes."""
+) -> tuple[npt.NDArray[np.float32], WindowFrames]:
+    """Model inputs (windows, window, channels) float32, and the frames to undo them with."""
     missing = missing_mask | ~np.all(np.isfinite(joint_positions), axis=-1)
     filled = fill_missing(joint_positions, missing, settings.fill)
+    scale_cm = body_scale * settings.coordinate_scale_cm
     space = ModelSpace(body_scale=body_scale, coordinate_scale_cm=settings.coordinate_scale_cm)
     values, root = space.to_model(filled)
     relative = values.reshape(len(filled), -1, 3).astype(np.float64)
     windows = split_windows(relative, settings.window, settings.hop)  # (W, T, J, 3), NaN where unfilled
+    root_windows = split_windows(root, settings.window, settings.hop)  # (W, T, 3)
+    centres = root_windows.mean(axis=1)
+    if settings.root_track:
+        windows[:, :, ROOT_JOINT] = (root_windows - centres[:, None]) / scale_cm
     if settings.heading:
         yaws = np.array([heading_yaw(w) for w in windows])  # loops over windows; missing hips do not count
         turns = yaw_matrix(yaws)
@@ -114,21 +134,27 @@ def window_inputs(
     channels = [windows.reshape(len(windows), settings.window, -1)]
     if settings.mask_input:
         channels.append(split_windows(missing.astype(np.float64), settings.window, settings.hop))
-    return np.concatenate(channels, axis=-1).astype(np.float32), root, turns
+    return np.concatenate(channels, axis=-1).astype(np.float32), WindowFrames(root, turns, centres)
 
 
 def window_outputs_to_positions(
     outputs: npt.NDArray,  # (windows, window, 3 * joints) model outputs
-    root: npt.NDArray,  # (frames, 3)
-    turns: npt.NDArray,  # (windows, 3, 3)
+    frames: WindowFrames,
     settings: PipelineSettings,
     body_scale: float = 1.0,
 ) -> npt.NDArray[np.float64]:
     """Model outputs back to world positions (frames, joints, 3) in cm, windows cross-faded."""
     n_windows, window = outputs.shape[:2]
+    n_frames = len(frames.root)
+    scale_cm = body_scale * settings.coordinate_scale_cm
     relative = np.asarray(outputs, dtype=np.float64).reshape(n_windows, window, -1, 3)
-    relative = np.einsum("wba,wtjb->wtja", turns, relative)  # turn back (transpose)
-    blended = blend_windows(relative.reshape(n_windows, window, -1), len(root), settings.hop)
+    relative = np.einsum("wba,wtjb->wtja", frames.turns, relative)  # turn back (transpose)
+    root = frames.root
+    if settings.root_track:
+        root_windows = relative[:, :, ROOT_JOINT] * scale_cm + frames.centres[:, None]
+        root = blend_windows(root_windows, n_frames, settings.hop)
+        relative[:, :, ROOT_JOINT] = 0.0
+    blended = blend_windows(relative.reshape(n_windows, window, -1), n_frames, settings.hop)
     space = ModelSpace(body_scale=body_scale, coordinate_scale_cm=settings.coordinate_scale_cm)
     return space.from_model(blended, root)
 
@@ -142,8 +168,8 @@ def denoise_positions(
     batch_windows: int = 64,
 ) -> npt.NDArray[np.float64]:
     """The whole pipeline: ``run_model`` maps (batch, window, channels) float32 to (batch, window, 3J)."""
-    inputs, root, turns = window_inputs(joint_positions, missing_mask, settings, body_scale)
+    inputs, frames = window_inputs(joint_positions, missing_mask, settings, body_scale)
     outputs = np.concatenate(
         [np.asarray(run_model(inputs[i : i + batch_windows])) for i in range(0, len(inputs), batch_windows)]
     )
-    return window_outputs_to_positions(outputs, root, turns, settings, body_scale)
+    return window_outputs_to_positions(outputs, frames, settings, body_scale)

@@ -25,13 +25,27 @@ def dance(cmu_dir):
     return take_model_positions(cmu_dir / "05_06.bvh.gz")[0]
 
 
-@pytest.mark.parametrize("heading", [False, True])
+@pytest.mark.parametrize("heading, root_track", [(False, False), (True, False), (True, True)])
 @pytest.mark.parametrize("n_frames", [50, 120, 331])
-def test_identity_model_returns_the_take(dance, heading, n_frames):
+def test_identity_model_returns_the_take(dance, heading, root_track, n_frames):
     take = dance[:n_frames]
-    settings = PipelineSettings(heading=heading, mask_input=True)
+    settings = PipelineSettings(heading=heading, mask_input=True, root_track=root_track)
     out = denoise_positions(take, np.zeros(take.shape[:2], bool), identity, settings, body_scale=1.1)
     np.testing.assert_allclose(out, take, atol=1e-4)  # float32 model space
+
+
+def test_root_track_lets_the_model_move_the_root(dance):
+    """With root_track, what the model returns in the root's channels is where the root goes."""
+    take = dance[:300]
+    settings = PipelineSettings(root_track=True)
+
+    def lift(windows):  # a model that raises the root 12 cm (0.1 model units) and keeps the rest
+        out = windows[..., :66].copy()
+        out[..., 1] += 0.1
+        return out
+
+    out = denoise_positions(take, np.zeros(take.shape[:2], bool), lift, settings)
+    np.testing.assert_allclose(out - take, np.broadcast_to([0.0, 12.0, 0.0], take.shape), atol=1e-4)
 
 
 def test_heading_is_where_the_toes_point(cmu_dir):
@@ -64,7 +78,7 @@ def test_fill_modes_and_mask_channels(dance):
     assert np.abs(filled[mask] - dance[mask]).mean() < 5.0  # a 30-frame knee gap bridged linearly, cm
     zero = fill_missing(holed, mask, "zero")
     assert np.isnan(zero[mask]).all()
-    inputs, root, _ = window_inputs(holed, mask, PipelineSettings(mask_input=True, fill="zero"))
+    inputs, _ = window_inputs(holed, mask, PipelineSettings(mask_input=True, fill="zero"))
     assert inputs.shape[-1] == 88 and np.isfinite(inputs).all()
     frames = np.flatnonzero(mask[:120, LEFT_KNEE])
     assert (inputs[0, frames, 66 + LEFT_KNEE] == 1).all() and (inputs[0, frames, 3 * LEFT_KNEE] == 0).all()

@@ -10,15 +10,7 @@ import torch
 from eld_blender.core.jointset import MODEL_JOINTS
 from eld_blender.core.pipeline import PipelineSettings
 from eld_blender.inference import ModelError, load_model
-from model_export import export, train
-
-
-@pytest.fixture(scope="module")
-def smoke_checkpoint(tmp_path_factory, cmu_dir):
-    out = tmp_path_factory.mktemp("smoke") / "smoke.pt"
-    args = train.parse_args(["--smoke", "--config", "eld", "--data-dir", str(cmu_dir), "--out", str(out)])
-    train.train(args)
-    return out
+from model_export import export
 
 
 def test_smoke_training_writes_a_rebuildable_checkpoint(smoke_checkpoint):
