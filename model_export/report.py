@@ -14,6 +14,8 @@ from pathlib import Path
 
 import torch
 
+from .train import TRAINING
+
 # The paper's Tables 1-4: motion -> setting -> (BRA, ERD, ELD)
 PAPER = {
     "rmse_snr": {
@@ -197,7 +199,8 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
         for name, ck in checkpoints.items():
             hist = ck["history"]
             seconds = sum(h["seconds"] for h in hist) / len(hist)
-            lines.append(f"| {name} | hop {ck['training'].get('hop') or '-'} | {seconds:.1f} | {len(hist)} | {paper} |")
+            hop = ck["training"].get("hop") or TRAINING[ck["config_name"]]["hop"]
+            lines.append(f"| {name} | windows every {hop} frames | {seconds:.1f} | {len(hist)} | {paper} |")
         lines.append("")
     return "\n".join(lines) + "\n"
 
