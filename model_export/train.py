@@ -59,19 +59,21 @@ ABLATIONS = {
     "zero_fill": lambda cfg, ch: (cfg, dict(ch, fill="zero")),
     "no_root_track": lambda cfg, ch: (cfg, dict(ch, root_track=False)),
 }
-# Per-config training choices beyond the model itself (the paper's model gets none of them).
+# Per-config training choices beyond the model itself. The paper's settings (and the BRA comparator,
+# trained like it) use none of our changes.
+PAPER_TRAINING = dict(
+    fill="zero",  # the paper's M ⊙ X: missing coordinates are 0
+    heading=False,
+    augment=Augment(),
+    dropout=None,  # keep the config's 0.5
+    epochs=30,  # paper: 30
+    hop=30,  # windows every 30 frames: about 1,400 windows, 14 batches of 96 per epoch
+    relative_loss=False,
+    cosine=False,
+    root_track=False,
+)
 TRAINING = {
-    "eld_paper": dict(
-        fill="zero",
-        heading=False,
-        augment=Augment(),
-        dropout=None,
-        epochs=30,
-        hop=30,
-        relative_loss=False,
-        cosine=False,
-        root_track=False,
-    ),
+    "eld_paper": PAPER_TRAINING,
     "eld": dict(
         fill="interpolate",
         heading=True,
@@ -83,17 +85,7 @@ TRAINING = {
         cosine=True,
         root_track=True,
     ),
-    "bra": dict(
-        fill="zero",
-        heading=False,
-        augment=Augment(),
-        dropout=None,
-        epochs=30,
-        hop=30,
-        relative_loss=False,
-        cosine=False,
-        root_track=False,
-    ),
+    "bra": PAPER_TRAINING,
 }
 POSITION_WEIGHT, BONE_WEIGHT = 0.98, 0.02  # paper, eq. 4
 VERSION = "0.1.0"
