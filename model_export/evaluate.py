@@ -19,7 +19,7 @@ import os
 import sys
 import time
 import zlib
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -352,4 +352,4 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["PROTOCOLS", "Protocol", "asdict", "corrupt", "evaluate", "main", "tune"]
+__all__ = ["PROTOCOLS", "Protocol", "corrupt", "evaluate", "main", "tune"]

@@ -28,7 +28,7 @@ improved default ``eld`` and the BRA-style bidirectional recurrent autoencoder `
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
@@ -204,4 +204,4 @@ def build(cfg: ELDConfig) -> ELD:
     return ELD(cfg)
 
 
-__all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "build", "field", "replace"]
+__all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "build"]
