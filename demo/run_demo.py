@@ -23,10 +23,16 @@ from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.corruption import add_jitter_cm, gap_mask
 from eld_blender.core.geometry import rotations_to_mode, solve_pose
-from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, LEFT_KNEE, MODEL_JOINTS, skeleton_model_positions
+from eld_blender.core.jointset import (
+    CMU_BVH_JOINT_MAP,
+    LEFT_KNEE,
+    MODEL_JOINTS,
+    rest_model_positions,
+    skeleton_model_positions,
+)
 from eld_blender.core.metrics import accel_error, ble_cm, masked_rmse_cm, rmse_cm
 from eld_blender.core.normalize import rest_bone_lengths
-from eld_blender.core.skeleton import Motion, local_transforms, rest_positions
+from eld_blender.core.skeleton import Motion, local_transforms
 from eld_blender.inference import load_model
 
 REPO = Path(__file__).resolve().parents[1]
@@ -125,15 +131,7 @@ def main() -> int:
     OUT.mkdir(exist_ok=True)
     clean_take = read_bvh(BUNDLED_TAKE).frames(CMU_LEAD_IN_FRAMES)
     truth = take_positions(clean_take)
-    rest_lengths = rest_bone_lengths(
-        skeleton_model_positions(
-            clean_take.skeleton,
-            np.broadcast_to(np.eye(3), (1, clean_take.skeleton.n_joints, 3, 3)),
-            None,
-            CMU_BVH_JOINT_MAP,
-        )[0]
-    )
-    assert np.allclose(rest_positions(clean_take.skeleton)[0], clean_take.skeleton.offsets[0])
+    rest_lengths = rest_bone_lengths(rest_model_positions(clean_take.skeleton, CMU_BVH_JOINT_MAP))
 
     # The noisy take: the clean take's joints jittered by 1 cm, and the left knee lost for 60 frames
     # of every 120, held at its last seen place as a solver does when a marker drops out; solved
