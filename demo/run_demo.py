@@ -22,7 +22,7 @@ import numpy as np
 from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.corruption import add_jitter_cm, gap_mask
-from eld_blender.core.geometry import rotations_to_mode, solve_pose
+from eld_blender.core.geometry import motion_from_pose, solve_pose
 from eld_blender.core.jointset import (
     CMU_BVH_JOINT_MAP,
     LEFT_KNEE,
@@ -38,22 +38,6 @@ from eld_blender.inference import load_model
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED_TAKE = REPO / "tests" / "data" / "02_01.bvh.gz"
 OUT = REPO / "out"
-
-
-def motion_from_pose(template: Motion, rotations: np.ndarray, translations: np.ndarray) -> Motion:
-    """A take with ``template``'s skeleton and channels set from local rotations and translations."""
-    skel = template.skeleton
-    channels = template.channels.copy()
-    for j in range(skel.n_joints):
-        cols = skel.rotation_channels[j]
-        if (cols >= 0).any():
-            reference = np.unwrap(np.deg2rad(template.channels[:, cols]), axis=0)
-            angles = rotations_to_mode(rotations[:, j], skel.rotation_orders[j], reference)
-            channels[:, cols[cols >= 0]] = np.rad2deg(angles[:, cols >= 0])
-        pos = skel.position_channels[j]
-        if (pos >= 0).any():  # position channels replace the offset
-            channels[:, pos[pos >= 0]] = (translations[:, j] + skel.offsets[j])[:, pos >= 0]
-    return Motion(skel, channels, template.frame_time_s, template.source)
 
 
 def take_positions(motion: Motion) -> np.ndarray:

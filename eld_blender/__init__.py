@@ -1,8 +1,8 @@
 """ELD Mocap Cleanup: registration only (the manifest replaces bl_info)."""
 
-from . import prefs
+from . import ops, prefs, props, ui
 
-_modules = (prefs,)
+_modules = (prefs, props, ops, ui)
 
 
 def register() -> None:

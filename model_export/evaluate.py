@@ -24,10 +24,20 @@ from pathlib import Path
 
 import numpy as np
 
-from eld_blender.core.cmu import read_index, take_model_positions
+from eld_blender.core.bvh import read_bvh
+from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES, read_index, take_model_positions
 from eld_blender.core.corruption import add_jitter_cm, add_jitter_snr, add_spikes, gap_mask, random_occlusion_mask
-from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS
-from eld_blender.core.normalize import bone_lengths
+from eld_blender.core.geometry import motion_from_pose, solve_pose
+from eld_blender.core.jointset import (
+    CMU_BVH_JOINT_MAP,
+    LEFT_KNEE,
+    MODEL_JOINTS,
+    MODEL_PARENTS,
+    rest_model_positions,
+    skeleton_model_positions,
+)
+from eld_blender.core.normalize import bone_lengths, rest_bone_lengths
+from eld_blender.core.skeleton import Motion, local_transforms
 from eld_blender.inference import load_model, shipped_model_path
 
 from . import baselines
@@ -82,6 +92,49 @@ def corrupt(positions: np.ndarray, protocol: Protocol, seed: int) -> tuple[np.nd
     elif protocol.kind == "occlusion":
         missing = random_occlusion_mask(n_frames, n_joints, rng, 2.0, 5, 60)
     return np.where(missing[..., None], np.nan, noisy), missing
+
+
+@dataclass
+class RiggedCase:
+    """A take whose corruption is baked into the rig, as a user's armature has it: the corrupted
+    joints solved into bone rotations (bones stay rigid), missing joints held where last seen."""
+
+    clean: Motion
+    noisy: Motion
+    truth: np.ndarray  # (frames, 22, 3) cm, the clean take's joints
+    missing: np.ndarray  # (frames, 22)
+    rest_lengths: np.ndarray  # (22,) the rig's rest bone lengths, cm
+
+
+def rigged_case(path: str | os.PathLike, protocol: Protocol, seed: int | None = None) -> RiggedCase:
+    clean = read_bvh(path).frames(CMU_LEAD_IN_FRAMES)
+    truth = motion_model_positions(clean)
+    seed = take_seed(Path(path).name, protocol) if seed is None else seed
+    noisy, missing = corrupt(truth, protocol, seed)
+    seen = np.where(missing, 0, np.arange(len(noisy))[:, None])  # hold each lost joint at its last place
+    held = noisy[np.maximum.accumulate(seen, axis=0), np.arange(noisy.shape[1])[None]]
+    held = np.where(np.isfinite(held), held, truth[:1])  # lost from the first frame: the first clean frame
+    translations, rotations = local_transforms(clean)
+    resolved = CMU_BVH_JOINT_MAP.resolve(clean.skeleton.joint_names)
+    noisy_motion = motion_from_pose(clean, *solve_pose(clean.skeleton, rotations, translations, held, resolved))
+    rest = rest_bone_lengths(rest_model_positions(clean.skeleton, CMU_BVH_JOINT_MAP))
+    return RiggedCase(clean, noisy_motion, truth, missing, rest)
+
+
+def motion_model_positions(motion: Motion) -> np.ndarray:
+    translations, rotations = local_transforms(motion)
+    return skeleton_model_positions(motion.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
+
+
+def clean_rigged(case: RiggedCase, denoiser) -> np.ndarray:
+    """What the add-on does to such a take, without Blender: joints -> model -> rest bone lengths ->
+    rotations solved from the noisy pose -> joints (frames, 22, 3) cm."""
+    translations, rotations = local_transforms(case.noisy)
+    positions = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
+    cleaned = denoiser.denoise(positions, case.missing, case.rest_lengths, enforce_bone_lengths=True)
+    resolved = CMU_BVH_JOINT_MAP.resolve(case.noisy.skeleton.joint_names)
+    new_rot, new_trans = solve_pose(case.noisy.skeleton, rotations, translations, cleaned, resolved)
+    return skeleton_model_positions(case.noisy.skeleton, new_rot, new_trans, CMU_BVH_JOINT_MAP)
 
 
 def take_seed(name: str, protocol: Protocol) -> int:

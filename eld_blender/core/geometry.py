@@ -21,7 +21,7 @@ from .rotations import (
     quaternion_to_matrix,
     rotation_between,
 )
-from .skeleton import Skeleton, forward_kinematics, tail_positions
+from .skeleton import Motion, Skeleton, forward_kinematics, tail_positions
 
 
 def project_bone_lengths(
@@ -171,17 +171,55 @@ def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
 
 def rotations_to_mode(
     rotations: npt.NDArray,  # (frames, 3, 3) local rotations of one bone
-    mode: str,  # "QUATERNION" or a Blender Euler order such as "XYZ"
+    mode: str,  # "QUATERNION", "AXIS_ANGLE" (angle, x, y, z) or a Blender Euler order such as "XYZ"
     reference: npt.NDArray | None = None,  # original values in that mode: (frames, 4) or (frames, 3)
 ) -> npt.NDArray[np.float64]:
     """Local rotations in a bone's rotation mode, continuous with ``reference`` (no flips)."""
     if mode == "QUATERNION":
         return matrix_to_quaternion(rotations, reference)
+    if mode == "AXIS_ANGLE":
+        ref_q = None if reference is None else _axis_angle_to_quaternion(reference)
+        q = matrix_to_quaternion(rotations, ref_q)
+        half = np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), q[..., 0])
+        sin_half = np.sin(half)[..., None]
+        axis = np.where(sin_half > 1e-12, q[..., 1:] / np.where(sin_half > 1e-12, sin_half, 1.0), [0.0, 1.0, 0.0])
+        if reference is not None:  # keep the original axis where the rotation is (nearly) none
+            ref_axis = np.asarray(reference, dtype=np.float64)[..., 1:]
+            axis = np.where(sin_half > 1e-12, axis, ref_axis)
+        return np.concatenate([2.0 * half[..., None], axis], axis=-1)
     return matrix_to_euler(rotations, mode, reference)
+
+
+def _axis_angle_to_quaternion(values: npt.NDArray) -> npt.NDArray[np.float64]:
+    values = np.asarray(values, dtype=np.float64)
+    axis = values[..., 1:]
+    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
+    axis = np.where(norm > 1e-12, axis / np.where(norm > 1e-12, norm, 1.0), [0.0, 1.0, 0.0])
+    half = 0.5 * values[..., 0]
+    return np.concatenate([np.cos(half)[..., None], axis * np.sin(half)[..., None]], axis=-1)
 
 
 def mode_to_rotations(values: npt.NDArray, mode: str) -> npt.NDArray[np.float64]:
     """Inverse of :func:`rotations_to_mode`."""
     if mode == "QUATERNION":
         return quaternion_to_matrix(values)
+    if mode == "AXIS_ANGLE":
+        return quaternion_to_matrix(_axis_angle_to_quaternion(values))
     return euler_to_matrix(values, mode)
+
+
+def motion_from_pose(template: Motion, rotations: npt.NDArray, translations: npt.NDArray) -> Motion:
+    """A BVH/AMC take with ``template``'s skeleton and channels set from local rotations and
+    translations (as :func:`solve_pose` returns them), angles continuous with the template's."""
+    skel = template.skeleton
+    channels = template.channels.copy()
+    for j in range(skel.n_joints):
+        cols = skel.rotation_channels[j]
+        if (cols >= 0).any():
+            reference = np.unwrap(np.deg2rad(template.channels[:, cols]), axis=0)
+            angles = rotations_to_mode(rotations[:, j], skel.rotation_orders[j], reference)
+            channels[:, cols[cols >= 0]] = np.rad2deg(angles[:, cols >= 0])
+        pos = skel.position_channels[j]
+        if (pos >= 0).any():  # position channels replace the offset
+            channels[:, pos[pos >= 0]] = ((translations[:, j] + skel.offsets[j]) / skel.position_scale)[:, pos >= 0]
+    return Motion(skel, channels, template.frame_time_s, template.source)

@@ -1,0 +1,600 @@
+"""The only module that reads or writes Blender data: an armature's take to arrays and back.
+
+Reading has two paths that give the same pose (tested against Blender's evaluated pose):
+
+* fast: every animated channel has a key on every frame of the range and nothing but the keys
+  moves the bones (no constraints, drivers, NLA, F-curve modifiers, scale or unusual inheritance).
+  The keys are read with ``keyframe_points.foreach_get("co", ...)`` and the pose is computed by
+  forward kinematics in numpy.
+* evaluated: anything else (sparse keys, gaps, constraints, drivers, NLA). The scene is evaluated
+  frame by frame and each bone's armature-space matrix read with one ``foreach_get`` per frame.
+
+Writing computes every F-curve's new keys first, then sets them with ``foreach_set``, once. The
+frames and interpolation of existing keys are kept; keys are added only where a dense take had
+gaps (the frames the model filled).
+
+Blender 4.2 and 4.3 keep F-curves in ``Action.fcurves``; 4.4+ in layered actions, where they live
+in the channelbag of the object's action slot (5.0 removed ``Action.fcurves``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import bpy
+import numpy as np
+import numpy.typing as npt
+
+from .core.geometry import mode_to_rotations, rotations_to_mode
+from .core.jointset import MODEL_JOINTS, JointMap, ResolvedJointMap
+from .core.skeleton import Skeleton
+
+
+class ReadError(ValueError):
+    """The armature or its action cannot be read as asked; the message says why."""
+
+
+_BONE_PATH = re.compile(
+    r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(location|rotation_euler|rotation_quaternion|'
+    r"rotation_axis_angle|scale)$"
+)
+_OBJECT_TRANSFORMS = {
+    "location",
+    "rotation_euler",
+    "rotation_quaternion",
+    "rotation_axis_angle",
+    "scale",
+    "delta_location",
+    "delta_rotation_euler",
+    "delta_rotation_quaternion",
+    "delta_scale",
+}
+_INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
+_ROTATION_PROPERTY = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+#: A take is dense (mocap) when this share of its frames carry keys: then frames some bones lack
+#: keys on are gaps, to be filled and keyed.
+DENSE_SHARE = 0.9
+
+
+def rotation_property(mode: str) -> str:
+    return _ROTATION_PROPERTY.get(mode, "rotation_euler")
+
+
+def _unescape(name: str) -> str:
+    return re.sub(r"\\(.)", r"\1", name)
+
+
+# --- actions across Blender versions -------------------------------------------------------------
+
+
+def action_fcurves(obj: bpy.types.Object, action: bpy.types.Action | None = None):
+    """The F-curves that animate ``obj`` in its action (a collection, possibly empty), or None."""
+    anim = obj.animation_data
+    action = action or (anim.action if anim else None)
+    if action is None:
+        return None
+    layers = getattr(action, "layers", None)
+    if layers is not None and (len(layers) or not hasattr(action, "fcurves")):
+        slot = anim.action_slot if anim is not None and action == anim.action else None
+        if slot is None and len(action.slots):
+            slot = action.slots[0]
+        if slot is None:
+            return []
+        for layer in layers:
+            for strip in layer.strips:
+                channelbag = strip.channelbag(slot)
+                if channelbag is not None:
+                    return channelbag.fcurves
+        return []
+    return action.fcurves
+
+
+def _ensure_fcurve_collection(obj: bpy.types.Object, action: bpy.types.Action):
+    fcurves = action_fcurves(obj, action)
+    if fcurves is not None and not isinstance(fcurves, list):
+        return fcurves
+    anim = obj.animation_data
+    if getattr(anim, "action_slot", None) is None:
+        raise ReadError(f"action {action.name!r} has no slot for {obj.name!r}")
+    layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+    return strip.channelbag(anim.action_slot, ensure=True).fcurves
+
+
+def _new_fcurve(fcurves, data_path: str, index: int, group: str):
+    params = fcurves.bl_rna.functions["new"].parameters.keys()
+    if "group_name" in params:  # 4.5, 5.0
+        return fcurves.new(data_path, index=index, group_name=group)
+    if "action_group" in params:  # 4.2, 4.3
+        return fcurves.new(data_path, index=index, action_group=group)
+    curve = fcurves.new(data_path, index=index)  # 4.4
+    return curve
+
+
+# --- the armature --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Rig:
+    """An armature's bones in hierarchy order, as a core :class:`Skeleton` in armature space."""
+
+    skeleton: Skeleton
+    bone_names: tuple[str, ...]
+    rotation_modes: tuple[str, ...]
+    order: npt.NDArray[np.int64]  # (bones,) index into obj.pose.bones of each skeleton joint
+    connected: npt.NDArray[np.bool_]  # (bones,) Blender ignores a connected bone's location
+
+
+def armature_rig(obj: bpy.types.Object) -> Rig:
+    bones = obj.data.bones
+    names = [b.name for b in bones]
+    index = {n: i for i, n in enumerate(names)}
+    order: list[int] = []
+    pending = [i for i, b in enumerate(bones) if b.parent is None]
+    while pending:  # breadth first: parents before children
+        i = pending.pop(0)
+        order.append(i)
+        pending.extend(index[c.name] for c in bones[i].children)
+    position = {bone: k for k, bone in enumerate(order)}
+    rest = np.empty((len(bones), 4, 4))
+    bones.foreach_get("matrix_local", rest.reshape(-1))
+    rest = rest.transpose(0, 2, 1)[order]  # foreach_get gives column-major matrices
+    parents = np.array([-1 if bones[i].parent is None else position[index[bones[i].parent.name]] for i in order])
+    offsets = np.empty((len(order), 3))
+    rest_rot = np.empty((len(order), 3, 3))
+    for k, p in enumerate(parents):
+        relative = rest[k] if p < 0 else np.linalg.inv(rest[p]) @ rest[k]
+        offsets[k] = relative[:3, 3]
+        u, _, vt = np.linalg.svd(relative[:3, :3])  # drop any rest scale
+        rest_rot[k] = u @ vt
+    lengths = np.array([bones[i].length for i in order])
+    tails = np.zeros((len(order), 3))
+    tails[:, 1] = lengths
+    pose_bones = obj.pose.bones
+    skeleton = Skeleton(
+        joint_names=tuple(names[i] for i in order),
+        parents=parents,
+        offsets=offsets,
+        rest_rotations=rest_rot,
+        rotation_orders=tuple("XYZ" for _ in order),
+        rotation_channels=-np.ones((len(order), 3), dtype=np.int64),
+        position_channels=-np.ones((len(order), 3), dtype=np.int64),
+        channel_names=(),
+        tail_offsets=tails,
+    )
+    return Rig(
+        skeleton,
+        skeleton.joint_names,
+        tuple(pose_bones[i].rotation_mode for i in order),
+        np.array(order, dtype=np.int64),
+        np.array([bones[i].use_connect for i in order]),
+    )
+
+
+def resolve_joint_map(rig: Rig, joint_map: JointMap) -> ResolvedJointMap:
+    return joint_map.resolve(rig.bone_names)
+
+
+# --- reading a take ------------------------------------------------------------------------------
+
+
+@dataclass
+class Take:
+    """An armature's take over a frame range, in the rig's hierarchy order."""
+
+    rig: Rig
+    frames: npt.NDArray[np.int64]  # (frames,) scene frame numbers
+    rotations: npt.NDArray[np.float64]  # (frames, bones, 3, 3) local rotations (finite)
+    translations: npt.NDArray[np.float64]  # (frames, bones, 3) local translations (finite)
+    rotation_values: list[npt.NDArray[np.float64]]  # per bone (frames, 3 or 4) in its rotation mode
+    root_matrix: npt.NDArray[np.float64]  # (4, 4) object world matrix
+    path: str  # "fast" or "evaluated"
+    dense: bool  # keys on (nearly) every frame: gaps are filled with new keys
+    missing_rotation: npt.NDArray[np.bool_]  # (frames, bones) no key, or a NaN key, for the bone's rotation
+    missing_location: npt.NDArray[np.bool_]  # (frames, bones) ... for its location
+    reasons: list[str] = field(default_factory=list)  # why the evaluated path was taken
+
+    def missing_joints(self, joint_map: ResolvedJointMap) -> npt.NDArray[np.bool_]:
+        """(frames, 22) model joints whose place is unknown at a frame: in a rig, a joint moves with
+        every rotation and location above it, so a bone whose keys are missing there loses its tail
+        and every joint below it (a lost thigh rotation loses the knee, the ankle and the foot)."""
+        parents = self.rig.skeleton.parents
+        head_lost = np.zeros_like(self.missing_rotation)
+        for k, p in enumerate(parents):  # hierarchy order: parents first
+            head_lost[:, k] = self.missing_location[:, k]
+            if p >= 0:
+                head_lost[:, k] |= head_lost[:, p] | self.missing_rotation[:, p]
+        tail_lost = head_lost | self.missing_rotation
+        out = np.zeros((len(self.frames), len(MODEL_JOINTS)), dtype=bool)
+        for m, bone in enumerate(joint_map.bone_index):
+            if bone >= 0:
+                out[:, m] = (tail_lost if joint_map.use_tail[m] else head_lost)[:, bone]
+        return out
+
+
+def frame_range(obj: bpy.types.Object, mode: str, custom: tuple[int, int] = (1, 250)) -> tuple[int, int]:
+    """(first, last) frames for "ACTION" (the action's keyed range), "SCENE" or "CUSTOM"."""
+    if mode == "SCENE":
+        scene = bpy.context.scene
+        return int(scene.frame_start), int(scene.frame_end)
+    if mode == "CUSTOM":
+        first, last = int(custom[0]), int(custom[1])
+    else:
+        action = obj.animation_data.action
+        start, end = action.frame_range
+        first, last = int(np.floor(start)), int(np.ceil(end))
+    if last < first:
+        raise ReadError(f"frame range {first}-{last} is empty")
+    return first, last
+
+
+def _curve_keys(fcurve) -> npt.NDArray[np.float64]:
+    n = len(fcurve.keyframe_points)
+    co = np.empty(2 * n, dtype=np.float32)
+    fcurve.keyframe_points.foreach_get("co", co)
+    return co.reshape(n, 2).astype(np.float64)
+
+
+@dataclass
+class _Channel:
+    """One bone property's F-curves, by array index."""
+
+    curves: dict[int, object] = field(default_factory=dict)
+
+
+def _bone_channels(fcurves, bone_names: tuple[str, ...]) -> tuple[dict[tuple[str, str], _Channel], list[str]]:
+    channels: dict[tuple[str, str], _Channel] = {}
+    other: list[str] = []
+    names = set(bone_names)
+    for fc in fcurves or ():
+        match = _BONE_PATH.match(fc.data_path)
+        if match and _unescape(match.group(1)) in names:
+            channels.setdefault((_unescape(match.group(1)), match.group(2)), _Channel()).curves[fc.array_index] = fc
+        elif fc.data_path in _OBJECT_TRANSFORMS:
+            other.append(fc.data_path)
+    return channels, other
+
+
+def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, first: int, last: int) -> list[str]:
+    reasons = []
+    anim = obj.animation_data
+    if object_curves:
+        reasons.append("the action animates the object's own transform")
+    for track in anim.nla_tracks:
+        if not track.mute and len(track.strips):
+            reasons.append("NLA strips")
+            break
+    if anim.action_influence < 1.0 or anim.action_blend_type != "REPLACE":
+        reasons.append("the action is blended")
+    drivers = list(anim.drivers) + list(obj.data.animation_data.drivers if obj.data.animation_data else [])
+    for driver in drivers:
+        match = _BONE_PATH.match(driver.data_path)
+        if (match or driver.data_path in _OBJECT_TRANSFORMS) and not driver.mute:
+            reasons.append(f"drivers on {_unescape(match.group(1)) if match else 'the object'}")
+    for name in rig.bone_names:
+        pbone = obj.pose.bones[name]
+        bone = pbone.bone
+        if any(c.enabled and c.influence > 0 for c in pbone.constraints):
+            reasons.append(f"constraints on {name}")
+        if not bone.use_inherit_rotation or bone.inherit_scale != "FULL" or not bone.use_local_location:
+            reasons.append(f"non-default inheritance on {name}")
+        if np.abs(np.array(pbone.scale) - 1.0).max() > 1e-6 and (name, "scale") not in channels:
+            reasons.append(f"scale on {name}")
+    frames = np.arange(first, last + 1, dtype=np.float64)
+    for (name, prop), channel in channels.items():
+        if prop == "scale":
+            values = np.concatenate([_curve_keys(fc)[:, 1] for fc in channel.curves.values()])
+            if values.size and np.abs(values - 1.0).max() > 1e-6:
+                reasons.append(f"scale keys on {name}")
+            continue
+        for fc in channel.curves.values():
+            if fc.mute or len(fc.modifiers):
+                reasons.append(f"muted curves or modifiers on {name}")
+                break
+            keys = _curve_keys(fc)[:, 0]
+            inside = keys[(keys >= first - 1e-6) & (keys <= last + 1e-6)]
+            if len(inside) != len(frames) or np.abs(inside - frames).max(initial=0.0) > 1e-6:
+                reasons.append(f"keys not on every frame for {name}")
+                break
+    return sorted(set(reasons))
+
+
+def _static_value(pbone, prop: str) -> npt.NDArray[np.float64]:
+    return np.array(getattr(pbone, prop), dtype=np.float64)
+
+
+def _fill_nan_rows(values: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
+    """(frames, k) with NaN rows filled linearly in time from their neighbours; and which rows were."""
+    bad = ~np.all(np.isfinite(values), axis=-1)
+    if not bad.any():
+        return values, bad
+    if bad.all():
+        raise ReadError("a channel has no finite key in this range")
+    frames = np.arange(len(values))
+    out = values.copy()
+    for axis in range(values.shape[1]):
+        known = np.isfinite(values[:, axis])
+        out[:, axis] = np.interp(frames, frames[known], values[known, axis])
+    return out, bad
+
+
+def _keyed_frames(channel: _Channel | None, frames: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
+    """(frames,) True where every curve of the channel has a key."""
+    keyed = np.ones(len(frames), dtype=bool)
+    if channel is None:
+        return keyed
+    for fc in channel.curves.values():
+        keys = np.round(_curve_keys(fc)[:, 0]).astype(np.int64)
+        keyed &= np.isin(frames, keys)
+    return keyed
+
+
+def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: bool = False) -> Take:
+    """Read ``obj``'s pose over frames ``first..last``: the fast path when it is exact, else the scene
+    evaluated frame by frame."""
+    if obj is None or obj.type != "ARMATURE":
+        raise ReadError("the active object is not an armature")
+    if obj.animation_data is None or obj.animation_data.action is None:
+        raise ReadError(f"armature {obj.name!r} has no action")
+    rig = armature_rig(obj)
+    fcurves = action_fcurves(obj)
+    channels, object_curves = _bone_channels(fcurves, rig.bone_names)
+    frames = np.arange(first, last + 1, dtype=np.int64)
+    n_frames, n_bones = len(frames), len(rig.bone_names)
+    reasons = _evaluated_path_reasons(obj, rig, channels, object_curves, first, last)
+    if force_evaluated:
+        reasons.append("asked for")
+
+    # Which channels have keys where: gaps in a dense take are missing joints.
+    any_key = np.zeros(n_frames, dtype=bool)
+    keyed = {"location": np.ones((n_frames, n_bones), bool), "rotation": np.ones((n_frames, n_bones), bool)}
+    for k, name in enumerate(rig.bone_names):
+        for kind, prop in (("location", "location"), ("rotation", rotation_property(rig.rotation_modes[k]))):
+            channel = channels.get((name, prop))
+            if channel is not None:
+                keyed[kind][:, k] = _keyed_frames(channel, frames)
+                any_key |= keyed[kind][:, k]
+    dense = bool(any_key.mean() >= DENSE_SHARE) if n_frames else False
+    if not dense:  # sparse keys are the animator's: nothing is missing between them
+        keyed = {kind: np.ones_like(value) for kind, value in keyed.items()}
+
+    root_matrix = np.array(obj.matrix_world, dtype=np.float64)
+    if not reasons:
+        rotations, translations, values, nan_rot, nan_loc = _read_fast(obj, rig, channels, frames)
+        path = "fast"
+    else:
+        rotations, translations, values, nan_rot = _read_evaluated(obj, rig, frames)
+        nan_loc = nan_rot
+        path = "evaluated"
+    return Take(
+        rig,
+        frames,
+        rotations,
+        translations,
+        values,
+        root_matrix,
+        path,
+        dense,
+        ~keyed["rotation"] | nan_rot,
+        ~keyed["location"] | nan_loc,
+        reasons,
+    )
+
+
+def _read_fast(obj, rig: Rig, channels, frames):
+    n_frames, n_bones = len(frames), len(rig.bone_names)
+    rotations = np.empty((n_frames, n_bones, 3, 3))
+    translations = np.zeros((n_frames, n_bones, 3))
+    nan_rows = {"location": np.zeros((n_frames, n_bones), bool), "rotation": np.zeros((n_frames, n_bones), bool)}
+    values_per_bone = []
+    first = frames[0]
+    for k, name in enumerate(rig.bone_names):
+        pbone = obj.pose.bones[name]
+        mode = rig.rotation_modes[k]
+        for prop in ("location", rotation_property(mode)):
+            static = _static_value(pbone, prop)
+            values = np.broadcast_to(static, (n_frames, len(static))).copy()
+            channel = channels.get((name, prop))
+            if channel is not None:
+                for index, fc in channel.curves.items():
+                    keys = _curve_keys(fc)
+                    start = int(np.searchsorted(keys[:, 0], first - 0.5))
+                    values[:, index] = keys[start : start + n_frames, 1]
+            values, bad = _fill_nan_rows(values)
+            nan_rows["location" if prop == "location" else "rotation"][:, k] |= bad
+            if prop == "location":
+                translations[:, k] = 0.0 if rig.connected[k] else values
+            else:
+                rotations[:, k] = mode_to_rotations(values, mode)
+                values_per_bone.append(values)
+    return rotations, translations, values_per_bone, nan_rows["rotation"], nan_rows["location"]
+
+
+def _read_evaluated(obj, rig: Rig, frames):
+    """The scene evaluated per frame: armature-space bone matrices -> local transforms."""
+    scene = bpy.context.scene
+    keep_frame = scene.frame_current, scene.frame_subframe
+    n_frames, n_bones = len(frames), len(rig.bone_names)
+    pose_bones = obj.pose.bones
+    matrices = np.empty((n_frames, len(pose_bones) * 16), dtype=np.float32)
+    props = {mode: rotation_property(mode) for mode in set(rig.rotation_modes)}
+    raw = {
+        prop: np.empty((n_frames, len(pose_bones) * (3 if prop == "rotation_euler" else 4)), dtype=np.float32)
+        for prop in set(props.values())
+    }
+    try:
+        for i, frame in enumerate(frames):  # the general path: Blender evaluates each frame
+            scene.frame_set(int(frame))
+            pose_bones.foreach_get("matrix", matrices[i])
+            for prop, buffer in raw.items():
+                pose_bones.foreach_get(prop, buffer[i])
+    finally:
+        scene.frame_set(keep_frame[0], subframe=keep_frame[1])
+    pose = matrices.reshape(n_frames, -1, 4, 4).transpose(0, 1, 3, 2)[:, rig.order].astype(np.float64)
+    skel = rig.skeleton
+    rest_local = np.tile(np.eye(4), (n_bones, 1, 1))
+    rest_local[:, :3, :3] = skel.rest_rotations
+    rest_local[:, :3, 3] = skel.offsets
+    local = np.empty_like(pose)
+    for k, p in enumerate(skel.parents):
+        parent = np.eye(4) if p < 0 else pose[:, p]
+        local[:, k] = np.linalg.inv(rest_local[k]) @ np.linalg.inv(parent) @ pose[:, k]
+    nan_rows = ~np.all(np.isfinite(local.reshape(n_frames, n_bones, -1)), axis=-1)
+    for k in range(n_bones):  # hold the last good frame where Blender gave NaN
+        if nan_rows[:, k].any():
+            good = np.flatnonzero(~nan_rows[:, k])
+            if not len(good):
+                raise ReadError(f"bone {rig.bone_names[k]!r} has no finite pose in this range")
+            nearest = good[np.clip(np.searchsorted(good, np.arange(n_frames)), 0, len(good) - 1)]
+            local[:, k] = local[nearest, k]
+    u, _, vt = np.linalg.svd(local[..., :3, :3])
+    rotations = u @ vt  # scale, if any, is dropped: the model moves joints, it does not scale bones
+    translations = local[..., :3, 3]
+    values_per_bone = []
+    for k, mode in enumerate(rig.rotation_modes):
+        width = 3 if props[mode] == "rotation_euler" else 4
+        b = rig.order[k]
+        values = raw[props[mode]][:, b * width : (b + 1) * width].astype(np.float64)
+        values_per_bone.append(_fill_nan_rows(values)[0] if np.isfinite(values).any() else values)
+    return rotations, translations, values_per_bone, nan_rows
+
+
+def evaluated_joint_heads_tails(obj: bpy.types.Object, frames) -> tuple[npt.NDArray, npt.NDArray]:
+    """World heads and tails (frames, pose bones, 3) as Blender evaluates them: the reference."""
+    scene = bpy.context.scene
+    keep = scene.frame_current
+    world = np.array(obj.matrix_world)
+    heads, tails = [], []
+    try:
+        for frame in frames:
+            scene.frame_set(int(frame))
+            heads.append([tuple(b.head) for b in obj.pose.bones])
+            tails.append([tuple(b.tail) for b in obj.pose.bones])
+    finally:
+        scene.frame_set(keep)
+    heads, tails = np.array(heads), np.array(tails)
+    return heads @ world[:3, :3].T + world[:3, 3], tails @ world[:3, :3].T + world[:3, 3]
+
+
+# --- writing -------------------------------------------------------------------------------------
+
+
+@dataclass
+class _CurveWrite:
+    data_path: str
+    index: int
+    group: str
+    curve: object | None  # None: a new curve
+    co: npt.NDArray[np.float32]  # (keys, 2)
+    interpolation: npt.NDArray[np.int32] | None  # (keys,) enum values, None keeps what is there
+    handles: tuple[npt.NDArray, npt.NDArray] | None  # left and right (keys, 2), None lets update() place them
+    rebuild: bool  # the key count changes: clear and add
+
+
+def _plan_curve(fc, data_path, index, group, frames, values, dense) -> _CurveWrite:
+    """New keys for one curve: ``values`` (frames,) at ``frames``."""
+    if fc is None:
+        co = np.stack([frames.astype(np.float64), values], axis=-1)
+        return _CurveWrite(data_path, index, group, None, co.astype(np.float32), None, None, True)
+    keys = _curve_keys(fc)
+    n = len(keys)
+    left = np.empty(2 * n, dtype=np.float32)
+    right = np.empty(2 * n, dtype=np.float32)
+    fc.keyframe_points.foreach_get("handle_left", left)
+    fc.keyframe_points.foreach_get("handle_right", right)
+    left, right = left.reshape(n, 2).astype(np.float64), right.reshape(n, 2).astype(np.float64)
+    interp = np.empty(n, dtype=np.int32)
+    fc.keyframe_points.foreach_get("interpolation", interp)
+    first, last = frames[0], frames[-1]
+    inside = (keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6)
+    new_y = keys[:, 1].copy()
+    new_y[inside] = np.interp(keys[inside, 0], frames, values)
+    delta = new_y - keys[:, 1]
+    left[:, 1] += delta
+    right[:, 1] += delta
+    co = keys.copy()
+    co[:, 1] = new_y
+    if dense:
+        have = np.isin(frames, np.round(keys[inside, 0]).astype(np.int64))
+        if not have.all():  # a gap the model filled: key it, with the curve's usual interpolation
+            added = frames[~have]
+            usual = int(np.bincount(interp[inside] if inside.any() else interp, minlength=3).argmax()) if n else 1
+            add_co = np.stack([added.astype(np.float64), values[~have]], axis=-1)
+            co = np.concatenate([co, add_co])
+            interp = np.concatenate([interp, np.full(len(added), usual, dtype=np.int32)])
+            left = np.concatenate([left, add_co])
+            right = np.concatenate([right, add_co])
+            order = np.argsort(co[:, 0], kind="stable")
+            return _CurveWrite(data_path, index, group, fc, co[order].astype(np.float32), interp[order], None, True)
+    return _CurveWrite(data_path, index, group, fc, co.astype(np.float32), None, (left, right), False)
+
+
+def plan_write(
+    obj: bpy.types.Object,
+    take: Take,
+    rotations: npt.NDArray,  # (frames, bones, 3, 3) new local rotations
+    translations: npt.NDArray,  # (frames, bones, 3) new local translations
+    bones: list[int],  # skeleton indices of the bones to write
+    write_location: list[int],  # of those, the bones whose location to write
+) -> list[_CurveWrite]:
+    """Every curve's new keys, computed before anything is written (raises on non-finite values)."""
+    fcurves = action_fcurves(obj)
+    channels, _ = _bone_channels(fcurves, take.rig.bone_names)
+    plans = []
+    for k in bones:
+        name = take.rig.bone_names[k]
+        mode = take.rig.rotation_modes[k]
+        props = [(rotation_property(mode), rotations_to_mode(rotations[:, k], mode, take.rotation_values[k]))]
+        if k in write_location:
+            props.append(("location", translations[:, k]))
+        for prop, values in props:
+            if not np.all(np.isfinite(values)):
+                raise ReadError(f"the cleaned {prop} of {name!r} is not finite; nothing was written")
+            channel = channels.get((name, prop))
+            path = f'pose.bones["{bpy.utils.escape_identifier(name)}"].{prop}'
+            for index in range(values.shape[1]):
+                fc = channel.curves.get(index) if channel is not None else None
+                plans.append(_plan_curve(fc, path, index, name, take.frames, values[:, index], take.dense))
+    return plans
+
+
+def apply_write(obj: bpy.types.Object, plans: list[_CurveWrite]) -> None:
+    """Set the planned keys: ``foreach_set`` per curve, one pass."""
+    action = obj.animation_data.action
+    fcurves = None
+    for plan in plans:
+        fc = plan.curve
+        if fc is None:
+            fcurves = fcurves or _ensure_fcurve_collection(obj, action)
+            fc = _new_fcurve(fcurves, plan.data_path, plan.index, plan.group)
+        points = fc.keyframe_points
+        if plan.rebuild:
+            points.clear()
+            points.add(len(plan.co))
+        points.foreach_set("co", plan.co.reshape(-1))
+        if plan.interpolation is not None:
+            points.foreach_set("interpolation", plan.interpolation)
+        elif plan.curve is None:
+            points.foreach_set("interpolation", np.full(len(plan.co), _INTERPOLATION["LINEAR"], dtype=np.int32))
+        if plan.handles is not None:
+            points.foreach_set("handle_left", plan.handles[0].astype(np.float32).reshape(-1))
+            points.foreach_set("handle_right", plan.handles[1].astype(np.float32).reshape(-1))
+        fc.update()
+
+
+def check_writable(obj: bpy.types.Object) -> None:
+    action = obj.animation_data.action
+    if action.library is not None:
+        raise ReadError(
+            f"action {action.name!r} is linked from {action.library.filepath!r} and read-only; make it local first"
+        )
+
+
+def keep_original(obj: bpy.types.Object) -> bpy.types.Action:
+    """A copy of the action as it is now, kept with a fake user and remembered on the object."""
+    action = obj.animation_data.action
+    copy = action.copy()
+    copy.name = f"{action.name} (original)"
+    copy.use_fake_user = True
+    return copy

@@ -1,0 +1,178 @@
+"""One cleanup of one armature's take, as the operator and the batch run it (pure numpy).
+
+The Blender layer reads an armature into a :class:`Skeleton` in armature space (Blender units),
+per-frame local rotations and translations, the object's world matrix and which joints lost their
+keys; :func:`clean_take` does the rest and returns new local transforms and a summary. Nothing is
+written here: the caller writes the result once, or not at all.
+
+Axes and units: Blender is Z up, the model Y up (as the BVH data it learnt from), so positions are
+turned by :data:`Z_UP_TO_Y_UP` on the way in and back on the way out. Sizes are taken care of by
+the model's body scale (rest bone lengths against the training subjects'), so any unit works;
+reported distances are in cm of that reference body (a rig in cm, as CMU BVH imports are, reports
+plain cm).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes
+from .geometry import project_bone_lengths, solve_pose
+from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
+from .normalize import rest_bone_lengths
+from .skeleton import Skeleton, forward_kinematics, tail_positions
+
+#: Blender world (Z up) -> model axes (Y up): (x, y, z) -> (x, z, -y).
+Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+class CleanupError(ValueError):
+    """The take cannot be cleaned as asked; the message says why and what to do."""
+
+
+@dataclass(frozen=True)
+class CleanupOptions:
+    strength: float = 1.0  # 0 keeps the original, 1 takes the model's result
+    fill_gaps: bool = True  # missing keys, NaN keys, spikes and bone-length violations go in as missing
+    enforce_bone_lengths: bool = True  # cleaned joints put back at the rest bone lengths
+
+
+@dataclass
+class CleanupResult:
+    rotations: npt.NDArray[np.float64]  # (frames, bones, 3, 3) new local rotations
+    translations: npt.NDArray[np.float64]  # (frames, bones, 3) new local translations
+    original_positions: npt.NDArray[np.float64]  # (frames, 22, 3) model joints before, world, Blender units
+    cleaned_positions: npt.NDArray[np.float64]  # (frames, 22, 3) model joints after solving
+    missing: npt.NDArray[np.bool_]  # (frames, 22) what went in as missing
+    summary: dict = field(default_factory=dict)
+
+
+def model_joint_positions(
+    skeleton: Skeleton,
+    rotations: npt.NDArray,
+    translations: npt.NDArray,
+    joint_map: ResolvedJointMap,
+    root_matrix: npt.NDArray | None = None,
+) -> npt.NDArray[np.float64]:
+    """(frames, 22, 3) world positions of the mapped model joints (Blender axes), NaN if unmapped."""
+    heads, world_rot = forward_kinematics(skeleton, rotations, translations, root_matrix)
+    return joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))
+
+
+def rest_lengths_for(
+    skeleton: Skeleton, joint_map: ResolvedJointMap, root_matrix: npt.NDArray | None = None
+) -> npt.NDArray[np.float64]:
+    """(22,) the rig's rest bone lengths between model joints, world units; NaN where unmapped."""
+    eye = np.broadcast_to(np.eye(3), (1, skeleton.n_joints, 3, 3))
+    rest = model_joint_positions(skeleton, eye, np.zeros((1, skeleton.n_joints, 3)), joint_map, root_matrix)[0]
+    return rest_bone_lengths(rest)
+
+
+def _bone_length_error(positions: npt.NDArray, rest_lengths: npt.NDArray) -> float:
+    """Mean |bone length - rest length| over the mapped bones and frames, world units."""
+    errors = []
+    for j, p in enumerate(MODEL_PARENTS):
+        if p < 0 or not np.isfinite(rest_lengths[j]):
+            continue
+        length = np.linalg.norm(positions[:, j] - positions[:, p], axis=-1)
+        errors.append(np.abs(length - rest_lengths[j]))
+    if not errors:
+        return 0.0
+    values = np.concatenate(errors)
+    return float(np.nanmean(values)) if np.isfinite(values).any() else 0.0
+
+
+def clean_take(
+    skeleton: Skeleton,
+    rotations: npt.NDArray,  # (frames, bones, 3, 3) local rotations, finite
+    translations: npt.NDArray,  # (frames, bones, 3) local translations, finite
+    joint_map: ResolvedJointMap,
+    denoiser,  # has .denoise(positions, missing, rest_lengths, enforce_bone_lengths) and .body_scale(lengths)
+    options: CleanupOptions | None = None,
+    root_matrix: npt.NDArray | None = None,  # (4, 4) the armature object's world matrix
+    missing_keys: npt.NDArray[np.bool_] | None = None,  # (frames, 22) joints whose keys were missing or NaN
+    progress: Callable[[str], None] | None = None,
+    first_frame: int = 0,  # the scene frame of row 0, for messages
+) -> CleanupResult:
+    """Denoise one take: positions -> missing detection -> model -> strength -> bone lengths -> solve."""
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def stage(name: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + now - clock
+        clock = now
+        if progress is not None:
+            progress(name)
+
+    options = options or CleanupOptions()
+    n_frames = rotations.shape[0]
+    if not 0.0 <= options.strength <= 1.0:
+        raise CleanupError(f"strength must be between 0 and 1, not {options.strength}")
+    if joint_map.mapped.sum() < 2 or not joint_map.mapped[0]:
+        raise CleanupError(
+            "the joint map must map the hips and at least one more joint; "
+            f"missing: {', '.join(joint_map.missing) or 'none'}"
+        )
+    world = model_joint_positions(skeleton, rotations, translations, joint_map, root_matrix)
+    rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
+    positions = world @ Z_UP_TO_Y_UP.T
+    unmapped = ~joint_map.mapped
+    missing_keys = np.zeros((n_frames, len(MODEL_JOINTS)), bool) if missing_keys is None else missing_keys
+    missing = missing_keys | unmapped[None]
+    spikes = np.zeros_like(missing)
+    stretched = np.zeros_like(missing)
+    cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
+    if options.fill_gaps:
+        spikes = detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit) & ~missing
+        stretched = bone_length_violations(positions, rest_lengths) & ~missing
+        missing = missing | spikes | stretched
+    elif (missing_keys & joint_map.mapped[None]).any():
+        frames = np.flatnonzero(missing_keys.any(axis=1))
+        raise CleanupError(
+            f"{len(frames)} frames have missing or NaN keys (the first is frame {first_frame + frames[0]}); "
+            "turn on Fill Gaps to let the model fill them"
+        )
+    if (missing[:, 0]).all():
+        raise CleanupError("the hips have no usable keys in this range")
+    stage("detect")
+
+    cleaned = denoiser.denoise(positions, missing, rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths)
+    stage("infer")
+    if options.strength < 1.0:
+        known = ~missing[..., None] & np.isfinite(positions)
+        cleaned = np.where(known, positions + options.strength * (cleaned - positions), cleaned)
+        if options.enforce_bone_lengths:
+            cleaned = project_bone_lengths(cleaned, rest_lengths)
+    cleaned[:, unmapped] = np.nan  # nothing to aim for: those bones keep their rotations
+    stage("enforce")
+
+    new_rot, new_trans = solve_pose(
+        skeleton, rotations, translations, cleaned @ Z_UP_TO_Y_UP, joint_map, root_matrix=root_matrix
+    )
+    stage("solve")
+    result_world = model_joint_positions(skeleton, new_rot, new_trans, joint_map, root_matrix)
+    change = np.linalg.norm(result_world - world, axis=-1)[:, joint_map.mapped]  # (frames, mapped joints)
+    change = np.where(np.isfinite(change), change, 0.0)
+    summary = {
+        "frames": int(n_frames),
+        "joints_mapped": int(joint_map.mapped.sum()),
+        "joints_missing": list(joint_map.missing),
+        "gaps_filled": int((missing_keys & joint_map.mapped[None]).sum()),
+        "spikes_filled": int(spikes.sum()),
+        "bone_length_violations": int(stretched.sum()),
+        "mean_correction_cm": float(change.mean() * cm_per_unit) if change.size else 0.0,
+        "max_correction_cm": float(change.max() * cm_per_unit) if change.size else 0.0,
+        "bone_length_error_before_cm": _bone_length_error(world, rest_lengths) * cm_per_unit,
+        "bone_length_error_after_cm": _bone_length_error(result_world, rest_lengths) * cm_per_unit,
+        "cm_per_unit": float(cm_per_unit),
+    }
+    stage("measure")
+    summary["seconds"] = timings
+    return CleanupResult(new_rot, new_trans, world, result_world, missing, summary)

@@ -1,0 +1,198 @@
+"""The worker behind the operator and the batch: denoise one armature's action in place.
+
+Like Blender's ``import_bvh.load``, it takes keyword-only options and a ``report`` callable, so it
+runs the same inside an operator, from ``batch.py`` and from tests. Everything is computed before
+anything is written; a failure raises :class:`DenoiseError` and leaves the action as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+
+import bpy
+import numpy as np
+
+from . import blender_io
+from .core.cleanup import CleanupError, CleanupOptions, clean_take
+from .core.jointmaps import PRESETS, auto_joint_map, preset_for_bones
+from .core.jointset import MODEL_JOINTS, BonePoint, JointMap
+from .inference import ModelError, load_model
+
+#: Fewer mapped model joints than this and the model has too little to go on.
+MIN_MAPPED_JOINTS = 12
+#: Fewer frames than this and there is no motion to clean.
+MIN_FRAMES = 3
+RANGE_MODES = ("ACTION", "SCENE", "CUSTOM")
+
+
+class DenoiseError(RuntimeError):
+    """Why a denoise could not run; the action is unchanged."""
+
+
+def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
+    """The joint map an armature uses: "AUTO" (best preset), a preset name, or "CUSTOM" (stored on it)."""
+    names = [b.name for b in obj.data.bones]
+    if preset == "CUSTOM":
+        items = obj.data.eld_joint_map
+        if not len(items):
+            raise DenoiseError("the armature has no custom joint map: fill it from a preset first")
+        points = {i.joint: BonePoint(i.bone, "tail" if i.use_tail else "head") for i in items if i.bone}
+        return JointMap(points, name="custom")
+    if preset == "AUTO":
+        return auto_joint_map(names)
+    if preset not in PRESETS:
+        raise DenoiseError(f"unknown joint-map preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    return preset_for_bones(PRESETS[preset], names)
+
+
+def selected_bone_names(obj: bpy.types.Object) -> set[str]:
+    """Selected pose bones (5.0 keeps selection on the pose bone, 4.2 on the bone)."""
+    if "select" in bpy.types.PoseBone.bl_rna.properties:
+        return {b.name for b in obj.pose.bones if b.select}
+    return {b.name for b in obj.data.bones if b.select}
+
+
+def model_path(model: str, custom_model_path: str = "") -> str:
+    if model == "CUSTOM":
+        if not custom_model_path:
+            raise DenoiseError("no custom model file is set in the add-on preferences")
+        return bpy.path.abspath(custom_model_path)
+    return model
+
+
+def denoise_armature(
+    obj: bpy.types.Object,
+    *,
+    model: str = "eld",
+    custom_model_path: str = "",
+    threads: int = 0,
+    strength: float = 1.0,
+    frame_range: str = "ACTION",
+    frame_start: int = 1,
+    frame_end: int = 250,
+    only_selected: bool = False,
+    fill_gaps: bool = True,
+    enforce_bone_lengths: bool = True,
+    keep_original: bool = True,
+    joint_map: str = "AUTO",
+    dry_run: bool = False,
+    force_evaluated: bool = False,
+    report: Callable[[set, str], None] | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> dict:
+    """Denoise ``obj``'s action over the frame range; returns the summary (also stored on the object)."""
+    started = time.perf_counter()
+    report = report or (lambda kind, message: print(f"{next(iter(kind))}: {message}"))
+    progress = progress or (lambda stage, fraction: None)
+    timings: dict[str, float] = {}
+    clock = [time.perf_counter()]
+
+    def stage(name: str, fraction: float) -> None:
+        now = time.perf_counter()
+        timings[name] = timings.get(name, 0.0) + now - clock[0]
+        clock[0] = now
+        progress(name, fraction)
+
+    try:
+        if obj is None or obj.type != "ARMATURE":
+            raise DenoiseError("select an armature (it is not the active object)")
+        if obj.animation_data is None or obj.animation_data.action is None:
+            raise DenoiseError(f"armature {obj.name!r} has no action to denoise")
+        if frame_range not in RANGE_MODES:
+            raise DenoiseError(f"frame range must be one of {RANGE_MODES}")
+        if not dry_run:
+            blender_io.check_writable(obj)
+        first, last = blender_io.frame_range(obj, frame_range, (frame_start, frame_end))
+        if last - first + 1 < MIN_FRAMES:
+            raise DenoiseError(f"the range {first}-{last} has fewer than {MIN_FRAMES} frames: nothing to clean")
+        rig = blender_io.armature_rig(obj)
+        resolved = joint_map_for(obj, joint_map).resolve(rig.bone_names)
+        mapped = int(resolved.mapped.sum())
+        if mapped < MIN_MAPPED_JOINTS or not resolved.mapped[0]:
+            raise DenoiseError(
+                f"only {mapped} of the model's {len(MODEL_JOINTS)} joints are mapped to bones of {obj.name!r} "
+                f"(missing: {', '.join(resolved.missing)}); choose a joint-map preset or edit the custom map"
+            )
+        progress("read", 0.0)
+        take = blender_io.read_take(obj, first, last, force_evaluated=force_evaluated)
+        stage("read", 0.2)
+        blocking = [r for r in take.reasons if r.startswith(("constraints", "drivers"))]
+        if blocking and not dry_run:
+            raise DenoiseError(
+                f"{'; '.join(blocking)}: the result would be changed again by them. Bake the action "
+                "(Pose > Animation > Bake Action, visual keying) or disable them first"
+            )
+        denoiser = load_model(model_path(model, custom_model_path), threads)
+        missing_keys = take.missing_joints(resolved)
+
+        def cleanup_progress(name: str) -> None:
+            fractions = {"detect": 0.25, "infer": 0.6, "enforce": 0.65, "solve": 0.85, "measure": 0.9}
+            progress(name, fractions.get(name, 0.5))
+
+        result = clean_take(
+            rig.skeleton,
+            take.rotations,
+            take.translations,
+            resolved,
+            denoiser,
+            CleanupOptions(strength=strength, fill_gaps=fill_gaps, enforce_bone_lengths=enforce_bone_lengths),
+            root_matrix=take.root_matrix,
+            missing_keys=missing_keys,
+            progress=cleanup_progress,
+            first_frame=first,
+        )
+        clock[0] = time.perf_counter()
+        for name, seconds in result.summary.pop("seconds").items():
+            timings[name] = seconds
+        summary = dict(result.summary)
+        summary.update(
+            armature=obj.name,
+            action=obj.animation_data.action.name,
+            frame_start=first,
+            frame_end=last,
+            fps=bpy.context.scene.render.fps / bpy.context.scene.render.fps_base,
+            read_path=take.path,
+            model=f"{denoiser.name} {denoiser.version}",
+            joint_map=joint_map,
+        )
+        if dry_run:
+            summary["seconds"] = time.perf_counter() - started
+            summary["timings"] = timings
+            return summary
+
+        bones = [int(b) for b in np.unique(resolved.bone_index[resolved.mapped])]  # what solve_pose turns
+        if only_selected:
+            chosen = selected_bone_names(obj)
+            bones = [k for k in bones if rig.bone_names[k] in chosen]
+            if not bones:
+                raise DenoiseError("no mapped bone is selected (turn off Selected Bones Only, or select bones)")
+        write_location = [k for k in bones if rig.skeleton.parents[k] < 0]
+        try:
+            plans = blender_io.plan_write(obj, take, result.rotations, result.translations, bones, write_location)
+        except blender_io.ReadError as exc:
+            raise DenoiseError(str(exc)) from exc
+        stage("plan", 0.95)
+
+        if keep_original and obj.eld_original_action is None:
+            obj.eld_original_action = blender_io.keep_original(obj)
+        blender_io.apply_write(obj, plans)
+        stage("write", 1.0)
+        summary["bones_written"] = len(bones)
+        summary["keys_written"] = int(sum(len(p.co) for p in plans))
+        summary["original_action"] = obj.eld_original_action.name if obj.eld_original_action else ""
+        summary["seconds"] = time.perf_counter() - started
+        summary["timings"] = timings
+        obj.eld_last_summary = json.dumps(summary)
+        return summary
+    except (blender_io.ReadError, CleanupError, ModelError) as exc:
+        raise DenoiseError(str(exc)) from exc
+
+
+def summary_line(summary: dict) -> str:
+    return (
+        f"Denoised {summary['frames']} frames of {summary['armature']} in {summary['seconds']:.2f} s: "
+        f"mean correction {summary['mean_correction_cm']:.2f} cm, max {summary['max_correction_cm']:.2f} cm, "
+        f"{summary['gaps_filled']} gap and {summary['spikes_filled']} spike joint-frames filled"
+    )

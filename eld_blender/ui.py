@@ -1,0 +1,112 @@
+"""The sidebar panel "Denoise selected action": in the 3D View and the Graph Editor, tab "Mocap"."""
+
+import bpy
+
+from .ops import last_summary
+
+
+def _joint_map_status(layout, obj, preset: str) -> None:
+    from .core.jointset import MODEL_JOINTS
+    from .denoise import DenoiseError, joint_map_for
+
+    try:
+        resolved = joint_map_for(obj, preset).resolve([b.name for b in obj.data.bones])
+    except DenoiseError as exc:
+        layout.label(text=str(exc), icon="ERROR")
+        return
+    mapped = int(resolved.mapped.sum())
+    icon = "CHECKMARK" if mapped == len(MODEL_JOINTS) else "INFO"
+    layout.label(text=f"Joints mapped: {mapped} of {len(MODEL_JOINTS)}", icon=icon)
+    if resolved.missing:
+        layout.label(text="Missing: " + ", ".join(resolved.missing[:6]) + (" ..." if len(resolved.missing) > 6 else ""))
+
+
+def _model_label(layout, model: str, context) -> None:
+    from .inference import ModelError, load_model
+
+    addon = context.preferences.addons.get(__package__)
+    path = addon.preferences.custom_model_path if (addon and model == "CUSTOM") else model
+    try:
+        denoiser = load_model(bpy.path.abspath(path) if model == "CUSTOM" else path)
+    except ModelError as exc:
+        layout.label(text=str(exc), icon="ERROR")
+        return
+    layout.label(text=f"Model: {denoiser.name} {denoiser.version} ({denoiser.settings.window}-frame windows)")
+
+
+def draw_denoise_panel(layout, context) -> None:
+    settings = context.scene.eld_settings
+    obj = context.active_object
+    if obj is None or obj.type != "ARMATURE":
+        layout.label(text="Select an armature", icon="ARMATURE_DATA")
+        return
+    action = obj.animation_data.action if obj.animation_data else None
+    col = layout.column(align=True)
+    col.label(text=f"Armature: {obj.name}", icon="ARMATURE_DATA")
+    if action is None:
+        col.label(text="No action", icon="ERROR")
+    else:
+        start, end = action.frame_range
+        scene = context.scene
+        col.label(text=f"Action: {action.name}", icon="ACTION")
+        col.label(text=f"Frames {int(start)}-{int(end)} at {scene.render.fps / scene.render.fps_base:.4g} fps")
+    _joint_map_status(col, obj, settings.joint_map)
+    _model_label(col, settings.model, context)
+
+    layout.prop(settings, "model")
+    layout.prop(settings, "strength")
+    layout.prop(settings, "frame_range")
+    if settings.frame_range == "CUSTOM":
+        row = layout.row(align=True)
+        row.prop(settings, "frame_start")
+        row.prop(settings, "frame_end")
+    layout.prop(settings, "joint_map")
+    row = layout.row(align=True)
+    row.operator("anim.eld_joint_map_from_preset", text="Edit Joint Map").preset = settings.joint_map
+    if settings.joint_map == "CUSTOM" and len(obj.data.eld_joint_map):
+        box = layout.box()
+        for item in obj.data.eld_joint_map:
+            row = box.row(align=True)
+            row.label(text=item.joint)
+            row.prop_search(item, "bone", obj.data, "bones", text="")
+            row.prop(item, "use_tail", text="Tail")
+    for name in ("only_selected", "fill_gaps", "enforce_bone_lengths", "keep_original"):
+        layout.prop(settings, name)
+    layout.operator("anim.eld_denoise", icon="MOD_SMOOTH")
+
+    summary = last_summary(obj)
+    if summary:
+        box = layout.box()
+        box.label(text="Last run", icon="INFO")
+        box.label(text=f"{summary['frames']} frames, {summary['seconds']:.2f} s")
+        box.label(text=f"Gaps filled: {summary['gaps_filled']}, spikes: {summary['spikes_filled']}")
+        mean, worst = summary["mean_correction_cm"], summary["max_correction_cm"]
+        box.label(text=f"Correction: mean {mean:.2f} cm, max {worst:.2f} cm")
+        box.label(
+            text=f"Bone-length error: {summary['bone_length_error_before_cm']:.2f} -> "
+            f"{summary['bone_length_error_after_cm']:.2f} cm"
+        )
+
+
+class VIEW3D_PT_eld_denoise(bpy.types.Panel):
+    bl_label = "Denoise selected action"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mocap"
+
+    def draw(self, context):
+        draw_denoise_panel(self.layout, context)
+
+
+class GRAPH_PT_eld_denoise(bpy.types.Panel):
+    bl_label = "Denoise selected action"
+    bl_space_type = "GRAPH_EDITOR"
+    bl_region_type = "UI"
+    bl_category = "Mocap"
+
+    def draw(self, context):
+        draw_denoise_panel(self.layout, context)
+
+
+classes = (VIEW3D_PT_eld_denoise, GRAPH_PT_eld_denoise)
+register, unregister = bpy.utils.register_classes_factory(classes)

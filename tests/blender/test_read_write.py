@@ -1,0 +1,108 @@
+"""Reading an armature's take (fast and evaluated paths) and writing keys back, on real takes."""
+
+import bpy
+import numpy as np
+import pytest
+
+from .takes import addon, import_bvh, keys_snapshot, same_keys
+
+
+def _world_heads_tails(take):
+    from eld_blender.core.skeleton import forward_kinematics, tail_positions
+
+    heads, world_rot = forward_kinematics(take.rig.skeleton, take.rotations, take.translations, take.root_matrix)
+    return heads, tail_positions(take.rig.skeleton, heads, world_rot)
+
+
+def _against_blender(obj, take, sample):
+    io = addon("blender_io")
+    heads, tails = io.evaluated_joint_heads_tails(obj, take.frames[sample])
+    order = take.rig.order
+    ours_h, ours_t = _world_heads_tails(take)
+    return max(np.abs(ours_h[sample] - heads[:, order]).max(), np.abs(ours_t[sample] - tails[:, order]).max())
+
+
+@pytest.mark.parametrize("take_name", ["02_01.bvh", "05_06.bvh.gz"])
+def test_fast_and_evaluated_reads_match_blenders_pose_on_a_scaled_rotated_armature(
+    blender, cmu_dir, tmp_path, take_name
+):
+    obj = import_bvh(cmu_dir / take_name, tmp_path)
+    obj.scale = (0.01, 0.01, 0.01)  # a rig in metres, turned and moved
+    obj.rotation_euler = (0.3, -0.2, 1.1)
+    obj.location = (2.0, -1.0, 0.5)
+    bpy.context.view_layer.update()
+    io = addon("blender_io")
+    first, last = io.frame_range(obj, "ACTION")
+    fast = io.read_take(obj, first, last)
+    assert fast.path == "fast" and fast.reasons == [] and fast.dense
+    sample = np.linspace(0, len(fast.frames) - 1, 15).astype(int)
+    assert _against_blender(obj, fast, sample) < 1e-4  # Blender units (here metres)
+    evaluated = io.read_take(obj, first, last, force_evaluated=True)
+    assert evaluated.path == "evaluated"
+    assert _against_blender(obj, evaluated, sample) < 1e-4
+    heads_fast, _ = _world_heads_tails(fast)
+    heads_eval, _ = _world_heads_tails(evaluated)
+    assert np.abs(heads_fast - heads_eval).max() < 1e-4
+
+
+def test_every_rotation_mode_reads_and_writes_the_same_pose(blender, cmu_dir, tmp_path):
+    obj = import_bvh(cmu_dir / "02_01.bvh", tmp_path)
+    io = addon("blender_io")
+    first, last = io.frame_range(obj, "ACTION")
+    before = io.read_take(obj, first, last)
+    sample = np.linspace(0, len(before.frames) - 1, 10).astype(int)
+    reference = io.evaluated_joint_heads_tails(obj, before.frames[sample])
+    modes = ["QUATERNION", "AXIS_ANGLE", "XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
+    bones = list(before.rig.bone_names)
+    for k, name in enumerate(bones):  # give the bones every mode, and write their rotations in it
+        obj.pose.bones[name].rotation_mode = modes[k % len(modes)]
+    changed = io.read_take(obj, first, last)  # the new modes have no keys yet: Blender uses the static values
+    assert _against_blender(obj, changed, sample) < 1e-4
+    take = io.Take(
+        changed.rig,
+        before.frames,
+        before.rotations,
+        before.translations,
+        [np.zeros((len(before.frames), 3 if len(m) == 3 else 4)) for m in changed.rig.rotation_modes],
+        before.root_matrix,
+        "fast",
+        True,
+        before.missing_rotation,
+        before.missing_location,
+    )
+    for k, mode in enumerate(changed.rig.rotation_modes):  # continuity references in each mode
+        take.rotation_values[k] = io.rotations_to_mode(before.rotations[:, k], mode)
+    plans = io.plan_write(obj, take, before.rotations, before.translations, list(range(len(bones))), [0])
+    io.apply_write(obj, plans)
+    after = io.read_take(obj, first, last)
+    assert after.path == "fast", after.reasons
+    heads, tails = io.evaluated_joint_heads_tails(obj, before.frames[sample])
+    assert max(np.abs(heads - reference[0]).max(), np.abs(tails - reference[1]).max()) < 1e-3  # cm
+    assert np.abs(after.rotations - before.rotations).max() < 1e-5
+
+
+def test_gaps_in_the_keys_are_read_as_missing_joints(blender, cmu_dir, tmp_path):
+    obj = import_bvh(cmu_dir / "02_01.bvh", tmp_path)
+    io = addon("blender_io")
+    for fc in addon("blender_io").action_fcurves(obj):
+        if fc.data_path == 'pose.bones["lThigh"].rotation_euler':
+            for key in [k for k in fc.keyframe_points if 100 <= k.co[0] <= 159][::-1]:
+                fc.keyframe_points.remove(key)
+    take = io.read_take(obj, 1, 344)
+    assert take.path == "evaluated" and take.dense
+    from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS
+
+    missing = take.missing_joints(CMU_BVH_JOINT_MAP.resolve(take.rig.bone_names))
+    lost = [MODEL_JOINTS.index(j) for j in ("lShin", "lFoot", "lFoot_end")]  # the thigh turns all three
+    for j in lost:
+        assert np.array_equal(np.flatnonzero(missing[:, j]) + 1, np.arange(100, 160))
+    assert missing.sum() == 3 * 60
+
+
+def test_reading_changes_nothing(blender, cmu_dir, tmp_path):
+    obj = import_bvh(cmu_dir / "02_01.bvh", tmp_path)
+    before = keys_snapshot(obj)
+    frame = bpy.context.scene.frame_current
+    io = addon("blender_io")
+    io.read_take(obj, 1, 344, force_evaluated=True)
+    assert same_keys(before, keys_snapshot(obj)) and bpy.context.scene.frame_current == frame
