@@ -10,13 +10,15 @@ PY := $(VENV)/bin/python
 PY42 := $(VENV42)/bin/python
 PYTEST_FLAGS ?= -q
 
-.PHONY: help venv venv42 lint test test-core test-export test-blender test-blender42 demo models evaluate clean
+.PHONY: help venv venv42 lint test test-core test-export test-blender test-blender42 demo models evaluate extension bench clean
 
 help:
 	@echo "make demo   - clean the bundled noisy take headless and write out/ (before/after picture)"
 	@echo "make test   - ruff, core tier, export tier (torch -> ONNX), Blender tier on bpy 5.0.1 and on bpy 4.2 LTS"
 	@echo "make models - train and export the shipped models (about 45 minutes on 2 cores)"
 	@echo "make evaluate - the evaluation tables on the held-out test subjects, to out/eval"
+	@echo "make extension - the extension zips, one per platform with its onnxruntime wheel, to build/extension/dist"
+	@echo "make bench  - the speed benchmarks (they print their numbers and ratios)"
 
 $(VENV)/.installed: requirements/dev.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "bpy wheels need Python 3.11, got " + sys.version'
@@ -65,6 +67,13 @@ models: venv
 evaluate: venv
 	$(PY) -m model_export.evaluate --subjects 02,05 --out out/eval
 	$(PY) -m model_export.report out/eval/results.json docs/RESULTS.md
+
+extension: venv
+	$(PY) tools/build_extension.py --out build/extension
+
+bench: venv
+	$(PY) -m benchmarks.core_speed
+	$(PY) -m benchmarks.speed
 
 clean:
 	rm -rf $(VENV) $(VENV42) out build .pytest_cache .ruff_cache

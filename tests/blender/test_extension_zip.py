@@ -1,0 +1,49 @@
+"""`make extension`: the built zips validate, and the linux one installs and denoises on its own."""
+
+import json
+import os
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import bpy
+
+from .takes import REPO
+
+sys.path.insert(0, str(REPO / "tools"))
+import build_extension  # noqa: E402
+
+
+def _environment_without_onnxruntime(root: Path) -> Path:
+    """A folder with every installed package of this venv linked in, except onnxruntime."""
+    site = Path(sysconfig.get_path("purelib"))  # this venv's site-packages (bpy.__file__ is Blender's own bpy)
+    assert (site / "bpy").is_dir() and bpy.app.binary_path == ""
+    root.mkdir()
+    for entry in site.iterdir():
+        if not entry.name.lower().startswith("onnxruntime"):
+            (root / entry.name).symlink_to(entry)
+    return root
+
+
+def test_extension_zips_build_validate_and_the_linux_zip_denoises_without_onnxruntime_installed(cmu_dir, tmp_path):
+    zips = build_extension.build(tmp_path / "extension", list(build_extension.PLATFORMS))
+    assert len(zips) == 4
+    linux = next(z for z in zips if z.name.endswith("linux_x64.zip"))
+    site = _environment_without_onnxruntime(tmp_path / "site")
+    user = tmp_path / "user"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env.update(PYTHONPATH=str(site), BLENDER_USER_RESOURCES=str(user), PYTHONNOUSERSITE="1")
+    check = Path(__file__).with_name("install_zip_check.py")
+    run = subprocess.run(
+        [sys.executable, "-S", str(check), str(linux), str(cmu_dir / "02_01.bvh")],
+        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    line = next(x for x in run.stdout.splitlines() if x.startswith("RESULT "))
+    report = json.loads(line[len("RESULT ") :])
+    assert report["result"] == ["FINISHED"] and report["addon_enabled"]
+    assert Path(report["onnxruntime"]).resolve().is_relative_to(user.resolve())  # the extension's own wheel
+    summary = report["summary"]
+    assert summary["frames"] == 344 and summary["joints_mapped"] == 22 and summary["read_path"] == "fast"
+    assert 0.1 < summary["mean_correction_cm"] < 5.0

@@ -1,0 +1,76 @@
+"""One cleanup of a real take without Blender: the operator's pure path."""
+
+import numpy as np
+import pytest
+
+from eld_blender.core.bvh import read_bvh
+from eld_blender.core.cleanup import Z_UP_TO_Y_UP, CleanupError, CleanupOptions, clean_take, model_joint_positions
+from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
+from eld_blender.core.corruption import add_jitter_cm
+from eld_blender.core.geometry import solve_pose
+from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, JointMap
+from eld_blender.core.metrics import rmse_cm
+from eld_blender.core.skeleton import local_transforms
+from eld_blender.inference import load_model
+
+# BVH (Y up) as a Blender rig (Z up): the root frame turned by the inverse of Z_UP_TO_Y_UP
+Y_UP_TO_Z_UP = np.eye(4)
+Y_UP_TO_Z_UP[:3, :3] = Z_UP_TO_Y_UP.T
+
+
+@pytest.fixture(scope="module")
+def noisy_take(cmu_dir):
+    motion = read_bvh(cmu_dir / "02_01.bvh").frames(CMU_LEAD_IN_FRAMES)
+    translations, rotations = local_transforms(motion)
+    resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+    truth = model_joint_positions(motion.skeleton, rotations, translations, resolved)
+    jittered = add_jitter_cm(truth, 1.0, np.random.default_rng(0))
+    noisy_rot, noisy_trans = solve_pose(motion.skeleton, rotations, translations, jittered, resolved)
+    return motion.skeleton, noisy_rot, noisy_trans, resolved, truth
+
+
+class IdentityModel:
+    """A stand-in that returns its input: the cleanup must then change nothing."""
+
+    def denoise(self, positions, missing, rest_lengths, enforce_bone_lengths=True):
+        return np.array(positions, dtype=float)
+
+    def body_scale(self, rest_lengths):
+        return 1.0
+
+
+def test_cleanup_with_the_shipped_model_reduces_the_error(noisy_take):
+    skeleton, rot, trans, resolved, truth = noisy_take
+    root = Y_UP_TO_Z_UP
+    result = clean_take(skeleton, rot, trans, resolved, load_model("eld"), root_matrix=root)
+    before = rmse_cm(result.original_positions, truth @ root[:3, :3].T)
+    after = rmse_cm(result.cleaned_positions, truth @ root[:3, :3].T)
+    assert after < 0.6 * before, (before, after)
+    s = result.summary
+    assert s["frames"] == len(truth) and s["joints_mapped"] == 22 and s["spikes_filled"] == 0
+    assert 0.3 < s["mean_correction_cm"] < 3.0 and s["bone_length_error_after_cm"] < 1e-6
+
+
+def test_identity_model_and_zero_strength_change_nothing(noisy_take):
+    skeleton, rot, trans, resolved, _ = noisy_take
+    for model, options in ((IdentityModel(), CleanupOptions()), (load_model("eld"), CleanupOptions(strength=0.0))):
+        result = clean_take(skeleton, rot, trans, resolved, model, options)
+        assert np.abs(result.cleaned_positions - result.original_positions).max() < 1e-6
+        assert result.summary["max_correction_cm"] < 1e-6
+
+
+def test_a_map_without_hips_is_refused(noisy_take):
+    skeleton, rot, trans, _, _ = noisy_take
+    partial = JointMap({k: v for k, v in CMU_BVH_JOINT_MAP.points.items() if k != "hip"})
+    with pytest.raises(CleanupError, match="must map the hips"):
+        clean_take(skeleton, rot, trans, partial.resolve(skeleton.joint_names), IdentityModel())
+
+
+def test_missing_keys_without_fill_gaps_are_refused(noisy_take):
+    skeleton, rot, trans, resolved, truth = noisy_take
+    missing = np.zeros(truth.shape[:2], bool)
+    missing[10:20, 5] = True
+    with pytest.raises(CleanupError, match="10 frames have missing or NaN keys"):
+        clean_take(
+            skeleton, rot, trans, resolved, IdentityModel(), CleanupOptions(fill_gaps=False), missing_keys=missing
+        )

@@ -1,0 +1,44 @@
+"""Spike and bone-length detection on real CMU takes."""
+
+import numpy as np
+
+from eld_blender.core.cmu import take_model_positions
+from eld_blender.core.corruption import add_spikes
+from eld_blender.core.detect import bone_length_violations, detect_spikes
+from eld_blender.core.normalize import bone_lengths
+
+TAKES = ["02_01.bvh", "05_06.bvh.gz", "135_martial-acrnn04.bvh.gz", "09_01.bvh", "09_12.bvh.gz"]
+
+
+def test_spikes_are_found_and_clean_motion_is_left_alone(cmu_dir):
+    rng = np.random.default_rng(3)
+    false_alarms = frames = found = planted = 0
+    for name in TAKES:
+        positions, _ = take_model_positions(cmu_dir / name)
+        false_alarms += int(detect_spikes(positions).sum())
+        frames += positions.shape[0] * positions.shape[1]
+        noisy, planted_mask = add_spikes(positions, rng, rate=0.005, magnitude_cm=15.0)
+        found += int((detect_spikes(noisy) & planted_mask).sum())
+        planted += int(planted_mask.sum())
+    print(f"spikes found {found}/{planted}, false alarms {false_alarms}/{frames} joint-frames")
+    assert found >= 0.95 * planted
+    assert false_alarms <= 0.001 * frames  # boxing, martial arts and dancing included
+
+
+def test_a_spike_is_one_frame_not_its_neighbours():
+    t = np.linspace(0, 2 * np.pi, 200)
+    positions = np.stack([np.sin(t), np.cos(t), t], axis=-1)[:, None, :] * 30.0  # one joint, smooth, cm
+    positions[100, 0, 1] += 10.0
+    spikes = detect_spikes(positions)
+    assert np.flatnonzero(spikes[:, 0]).tolist() == [100]
+
+
+def test_stretched_bones_mark_their_child_joint(cmu_dir):
+    positions, _ = take_model_positions(cmu_dir / "02_01.bvh")
+    rest = bone_lengths(positions[:1])[0]
+    assert not bone_length_violations(positions, rest).any()
+    stretched = positions.copy()
+    stretched[50:60, 7] += np.array([0.0, 8.0, 0.0])  # rForeArm moved off the upper arm
+    violations = bone_length_violations(stretched, rest)
+    assert set(np.flatnonzero(violations.any(axis=0))) <= {7, 8}  # the elbow and, through it, the wrist's bone
+    assert violations[50:60, 7].all() and not violations[:50].any() and not violations[60:].any()
