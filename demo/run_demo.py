@@ -1,18 +1,23 @@
-"""`make demo`: a noisy bundled CMU take, cleaned headless with the shipped model, written out
-with a before/after picture.
+"""`make demo`: the main job on the bundled default take, headless.
 
-Steps: read the bundled take (02_01, walking, held-out subject 02), corrupt its joints with 1 cm
-Gaussian jitter and a 60-frame left-knee gap in every 120 frames (seeded), solve that into a noisy
-BVH take of its own and write it; then clean it as the add-on does (joint positions -> windowed
-ELD inference with onnxruntime -> rest bone lengths -> rotations solved back from the original
-pose), write the cleaned BVH, re-import it with Blender's own BVH importer (headless bpy) and
-measure it against the clean take. (The add-on's operator, issue 6, will run this on an armature
-in place; until then the demo drives the same core and inference code directly.)
+1. The bundled take (02_01, walking, held-out subject 02) loses its lead-in frames; its joints get
+   1 cm of seeded Gaussian jitter, solved into a noisy BVH take of the same skeleton
+   (``out/02_01_noisy.bvh``).
+2. Blender's own BVH importer reads it (headless bpy). The left knee's marker is lost for 60
+   frames in every 120, as a solver leaves it: the thigh's rotation keys are gone there.
+3. The add-on's operator, "Denoise Selected Action", cleans the armature in place with the shipped
+   model (one undoable step), and Blender's own BVH exporter writes ``out/02_01_cleaned.bvh``.
+4. The RMSE against the clean take is printed (from Blender's evaluated pose, and again from the
+   exported file read back), and ``out/02_01_before_after.png`` shows before/after F-curves and
+   joint trajectories.
 """
 
 from __future__ import annotations
 
+import gzip
+import json
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -20,91 +25,89 @@ from pathlib import Path
 import numpy as np
 
 from eld_blender.core.bvh import read_bvh, write_bvh
+from eld_blender.core.cleanup import Z_UP_TO_Y_UP
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
-from eld_blender.core.corruption import add_jitter_cm, gap_mask
-from eld_blender.core.geometry import motion_from_pose, solve_pose
-from eld_blender.core.jointset import (
-    CMU_BVH_JOINT_MAP,
-    LEFT_KNEE,
-    MODEL_JOINTS,
-    rest_model_positions,
-    skeleton_model_positions,
-)
+from eld_blender.core.corruption import gap_mask
+from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, LEFT_KNEE, MODEL_JOINTS
 from eld_blender.core.metrics import accel_error, ble_cm, masked_rmse_cm, rmse_cm
-from eld_blender.core.normalize import rest_bone_lengths
-from eld_blender.core.skeleton import Motion, local_transforms
-from eld_blender.inference import load_model
+from model_export.evaluate import PROTOCOLS, motion_model_positions, rigged_case
 
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED_TAKE = REPO / "tests" / "data" / "02_01.bvh.gz"
 OUT = REPO / "out"
+ADDON = "bl_ext.user_default.eld_blender"
+JITTER = next(p for p in PROTOCOLS if p.name == "jitter1cm")
+SEED = 2024
+THIGH_PATH = 'pose.bones["lThigh"].rotation_euler'
 
 
-def take_positions(motion: Motion) -> np.ndarray:
-    translations, rotations = local_transforms(motion)
-    return skeleton_model_positions(motion.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
-
-
-def clean(noisy: Motion, missing: np.ndarray, rest_lengths: np.ndarray, model_name: str = "eld") -> Motion:
-    """The add-on's cleanup on a take: positions, model, bone lengths, rotations."""
-    translations, rotations = local_transforms(noisy)
-    positions = skeleton_model_positions(noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
-    denoiser = load_model(model_name)
-    cleaned = denoiser.denoise(positions, missing, rest_lengths, enforce_bone_lengths=True)
-    resolved = CMU_BVH_JOINT_MAP.resolve(noisy.skeleton.joint_names)
-    new_rot, new_trans = solve_pose(noisy.skeleton, rotations, translations, cleaned, resolved)
-    return motion_from_pose(noisy, new_rot, new_trans)
-
-
-def blender_joint_positions(path: Path, n_frames: int) -> np.ndarray:
-    """Import a BVH with Blender's own importer, headless, and read its joints per frame (cm, BVH axes)."""
-    os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="eld_demo_user_"))
+def start_blender():
+    """Headless bpy with a throwaway user folder and the add-on as a development extension."""
+    user = Path(tempfile.mkdtemp(prefix="eld_demo_user_"))
+    os.environ["BLENDER_USER_RESOURCES"] = str(user)
+    target = user / "extensions" / "user_default" / "eld_blender"
+    target.mkdir(parents=True)
+    for entry in (REPO / "eld_blender").iterdir():
+        if entry.name != "__pycache__":
+            (target / entry.name).symlink_to(entry)
+    (target / "blender_manifest.toml").symlink_to(REPO / "blender_manifest.toml")
     import bpy
 
+    import addon_utils  # Blender's own module, importable once bpy is
+
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True)
-    armature = bpy.context.object
-    heads, tails = [], []
-    for frame in range(n_frames):
-        bpy.context.scene.frame_set(bpy.context.scene.frame_start + frame)
-        heads.append([tuple(b.head) for b in armature.pose.bones])
-        tails.append([tuple(b.tail) for b in armature.pose.bones])
-    to_bvh = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # Blender Z up -> BVH Y up
-    names = [b.name for b in armature.pose.bones]
-    resolved = CMU_BVH_JOINT_MAP.resolve(names)
-    return resolved.gather(np.array(heads) @ to_bvh.T, np.array(tails) @ to_bvh.T)
+    addon_utils.enable(ADDON, default_set=True)
+    return bpy, user
 
 
-def picture(truth, noisy, cleaned, missing, fps, path: Path) -> None:
+def curve_values(bpy, obj, data_path: str, index: int, frames: np.ndarray) -> np.ndarray:
+    from bl_ext.user_default.eld_blender.blender_io import action_fcurves
+
+    fc = next(f for f in action_fcurves(obj) if f.data_path == data_path and f.array_index == index)
+    return np.array([fc.evaluate(float(f)) for f in frames])
+
+
+def joint_positions(bpy, obj, frames) -> np.ndarray:
+    from bl_ext.user_default.eld_blender.blender_io import evaluated_joint_heads_tails
+
+    heads, tails = evaluated_joint_heads_tails(obj, frames)
+    resolved = CMU_BVH_JOINT_MAP.resolve([b.name for b in obj.pose.bones])
+    return resolved.gather(heads, tails) @ Z_UP_TO_Y_UP.T
+
+
+def picture(truth, noisy, cleaned, curves, gaps, fps, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     t = np.arange(len(truth)) / fps
-    fig, axes = plt.subplots(3, 1, figsize=(10, 9), constrained_layout=True)
-    gaps = missing[:, LEFT_KNEE]
-    for ax, joint, title in ((axes[0], "lHand", "Left wrist height"), (axes[1], "lShin", "Left knee height")):
+    fig, axes = plt.subplots(4, 1, figsize=(10, 12), constrained_layout=True)
+
+    def shade(ax):
+        ax.fill_between(t, 0, 1, where=gaps, color="tab:orange", alpha=0.15, transform=ax.get_xaxis_transform(),
+                        label="knee lost (no thigh keys)")  # fmt: skip
+
+    ax = axes[0]
+    ax.plot(t, curves["noisy"], color="tab:red", lw=0.8, label="noisy keys (gaps interpolated by Blender)")
+    ax.plot(t, curves["clean"], color="black", lw=1.0, ls="--", label="clean take")
+    ax.plot(t, curves["cleaned"], color="tab:blue", lw=1.4, label="cleaned keys")
+    shade(ax)
+    ax.set(title="F-curve: lThigh rotation X (the gaps' bone)", xlabel="time (s)", ylabel="degrees")
+    ax.legend(loc="upper right", fontsize=8)
+    for ax, joint, title in ((axes[1], "lShin", "Left knee height"), (axes[2], "lHand", "Left wrist height")):
         j = MODEL_JOINTS.index(joint)
-        ax.plot(t, noisy[:, j, 1], color="tab:red", lw=0.8, alpha=0.8, label="noisy input")
+        ax.plot(t, noisy[:, j, 1], color="tab:red", lw=0.8, alpha=0.8, label="noisy")
         ax.plot(t, truth[:, j, 1], color="black", lw=1.0, ls="--", label="clean take")
         ax.plot(t, cleaned[:, j, 1], color="tab:blue", lw=1.4, label="cleaned")
-        ax.fill_between(
-            t,
-            0,
-            1,
-            where=gaps,
-            color="tab:orange",
-            alpha=0.15,
-            transform=ax.get_xaxis_transform(),
-            label="knee missing",
-        )
+        shade(ax)
         ax.set(title=f"{title}, 02_01 walk", xlabel="time (s)", ylabel="height (cm)")
         ax.legend(loc="upper right", ncol=4, fontsize=8)
-    ax = axes[2]
+    ax = axes[3]
     per_frame = lambda x: np.sqrt(np.mean((x - truth) ** 2, axis=(1, 2)))  # noqa: E731
-    ax.plot(t, per_frame(noisy), color="tab:red", lw=0.8, label="noisy input")
+    ax.plot(t, per_frame(noisy), color="tab:red", lw=0.8, label="noisy")
     ax.plot(t, per_frame(cleaned), color="tab:blue", lw=1.4, label="cleaned")
+    shade(ax)
     ax.set(title="RMSE per frame against the clean take", xlabel="time (s)", ylabel="RMSE (cm)")
     ax.legend(loc="upper right")
     fig.savefig(path, dpi=100)
@@ -113,43 +116,64 @@ def picture(truth, noisy, cleaned, missing, fps, path: Path) -> None:
 
 def main() -> int:
     OUT.mkdir(exist_ok=True)
-    clean_take = read_bvh(BUNDLED_TAKE).frames(CMU_LEAD_IN_FRAMES)
-    truth = take_positions(clean_take)
-    rest_lengths = rest_bone_lengths(rest_model_positions(clean_take.skeleton, CMU_BVH_JOINT_MAP))
+    work = Path(tempfile.mkdtemp(prefix="eld_demo_"))
+    plain = work / "02_01.bvh"
+    with gzip.open(BUNDLED_TAKE, "rb") as fin, open(plain, "wb") as fout:
+        shutil.copyfileobj(fin, fout)
+    case = rigged_case(plain, JITTER, seed=SEED)  # jittered joints solved into the rig
+    noisy_path = OUT / "02_01_noisy.bvh"
+    write_bvh(case.noisy, noisy_path)
+    n_frames, fps = case.noisy.n_frames, case.noisy.fps
 
-    # The noisy take: the clean take's joints jittered by 1 cm, and the left knee lost for 60 frames
-    # of every 120, held at its last seen place as a solver does when a marker drops out; solved
-    # into a BVH take of its own. The cleanup is told which frames the knee was lost in.
-    rng = np.random.default_rng(2024)
-    jittered = add_jitter_cm(truth, 1.0, rng)
-    missing = gap_mask(len(truth), len(MODEL_JOINTS), LEFT_KNEE, 60, rng)
-    seen = np.where(~missing[:, LEFT_KNEE], np.arange(len(truth)), 0)
-    jittered[:, LEFT_KNEE] = jittered[np.maximum.accumulate(seen), LEFT_KNEE]
-    translations, rotations = local_transforms(clean_take)
-    resolved = CMU_BVH_JOINT_MAP.resolve(clean_take.skeleton.joint_names)
-    noisy_take = motion_from_pose(
-        clean_take, *solve_pose(clean_take.skeleton, rotations, translations, jittered, resolved)
-    )
-    write_bvh(noisy_take, OUT / "02_01_noisy.bvh")
+    bpy, user = start_blender()
+    try:
+        bpy.ops.import_anim.bvh(filepath=str(noisy_path), update_scene_fps=True, update_scene_duration=True)
+        obj = bpy.context.object
+        frames = np.arange(1, n_frames + 1)  # the importer puts file frame 0 on frame 1
+        gaps = gap_mask(n_frames, len(MODEL_JOINTS), LEFT_KNEE, 60, np.random.default_rng(SEED))[:, LEFT_KNEE]
+        from bl_ext.user_default.eld_blender.blender_io import action_fcurves
 
-    cleaned_take = clean(read_bvh(OUT / "02_01_noisy.bvh"), missing, rest_lengths)
-    write_bvh(cleaned_take, OUT / "02_01_cleaned.bvh")
+        for fc in action_fcurves(obj):  # the knee's marker lost: no thigh rotation keys in the gaps
+            if fc.data_path == THIGH_PATH:
+                lost = set(frames[gaps].tolist())
+                for key in [k for k in fc.keyframe_points if int(round(k.co[0])) in lost][::-1]:
+                    fc.keyframe_points.remove(key)
+        noisy = joint_positions(bpy, obj, frames)
+        noisy_curve = np.rad2deg(curve_values(bpy, obj, THIGH_PATH, 0, frames))
 
-    noisy = take_positions(noisy_take)
-    in_blender = blender_joint_positions(OUT / "02_01_cleaned.bvh", clean_take.n_frames)
-    picture(truth, noisy, in_blender, missing, clean_take.fps, OUT / "02_01_before_after.png")
+        bpy.ops.ed.undo_push(message="imported")
+        result = bpy.ops.anim.eld_denoise("EXEC_DEFAULT", True)  # the operator, as one undo step
+        if result != {"FINISHED"}:
+            print(f"denoise failed: {result}", file=sys.stderr)
+            return 1
+        summary = json.loads(obj.eld_last_summary)
+        cleaned = joint_positions(bpy, obj, frames)
+        cleaned_curve = np.rad2deg(curve_values(bpy, obj, THIGH_PATH, 0, frames))
+        cleaned_path = OUT / "02_01_cleaned.bvh"
+        bpy.ops.export_anim.bvh(filepath=str(cleaned_path), frame_start=1, frame_end=n_frames)
+    finally:
+        shutil.rmtree(user, ignore_errors=True)
 
-    fps = clean_take.fps
-    print(f"take: {BUNDLED_TAKE.name}, {clean_take.n_frames} frames at {fps:.0f} fps, {len(MODEL_JOINTS)} joints")
-    denoiser = load_model("eld")
-    print(f"model: {denoiser.name} {denoiser.version} ({denoiser.path})")
-    print(f"{'':12s} {'RMSE cm':>8s} {'knee gap RMSE cm':>17s} {'BLE cm':>8s} {'accel m/s2':>11s}")
-    for label, pos in (("noisy", noisy), ("cleaned", in_blender)):
+    exported = motion_model_positions(read_bvh(cleaned_path)) @ Z_UP_TO_Y_UP.T  # Blender's exporter writes Z up
+    skel = case.clean.skeleton
+    thigh_x = skel.rotation_channels[skel.index("lThigh")][0]
+    clean_curve = case.clean.channels[:, thigh_x]
+    lost = np.zeros((n_frames, len(MODEL_JOINTS)), bool)
+    lost[np.ix_(gaps, [MODEL_JOINTS.index(j) for j in ("lShin", "lFoot", "lFoot_end")])] = True
+    truth = case.truth
+    curves = {"noisy": noisy_curve, "cleaned": cleaned_curve, "clean": clean_curve}
+    picture(truth, noisy, cleaned, curves, gaps, fps, OUT / "02_01_before_after.png")
+
+    print(f"take: {BUNDLED_TAKE.name}, {n_frames} frames at {fps:.0f} fps, {len(MODEL_JOINTS)} model joints")
+    print(f"corruption: 1 cm jitter (seed {SEED}); left knee lost 60 of every 120 frames (thigh keys removed)")
+    print(f"model: {summary['model']}, read path: {summary['read_path']}, {summary['seconds']:.2f} s in the operator")
+    print(f"{'':24s} {'RMSE cm':>8s} {'lost-leg RMSE cm':>17s} {'BLE cm':>7s} {'accel m/s2':>11s}")
+    for label, pos in (("noisy", noisy), ("cleaned (Blender pose)", cleaned), ("cleaned (exported BVH)", exported)):
         print(
-            f"{label:12s} {rmse_cm(pos, truth):8.3f} {masked_rmse_cm(pos, truth, missing):17.3f} "
-            f"{ble_cm(pos, truth):8.3f} {accel_error(pos, truth, fps):11.1f}"
+            f"{label:24s} {rmse_cm(pos, truth):8.3f} {masked_rmse_cm(pos, truth, lost):17.3f} "
+            f"{ble_cm(pos, truth):7.3f} {accel_error(pos, truth, fps):11.1f}"
         )
-    print(f"wrote {OUT / '02_01_noisy.bvh'}, {OUT / '02_01_cleaned.bvh'}, {OUT / '02_01_before_after.png'}")
+    print(f"wrote {noisy_path}, {cleaned_path}, {OUT / '02_01_before_after.png'}")
     return 0
 
 

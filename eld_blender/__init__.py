@@ -1,15 +1,21 @@
-"""ELD Mocap Cleanup: registration only (the manifest replaces bl_info)."""
+"""ELD Mocap Cleanup: registration only (the manifest replaces bl_info).
 
-from . import ops, prefs, props, ui
+The UI modules are imported in ``register()``, not here, so that ``eld_blender.core`` and
+``eld_blender.inference`` import without Blender (training, evaluation and the core tests).
+"""
 
-_modules = (prefs, props, ops, ui)
+
+def _modules():
+    from . import ops, prefs, props, ui
+
+    return (prefs, props, ops, ui)
 
 
 def register() -> None:
-    for module in _modules:
+    for module in _modules():
         module.register()
 
 
 def unregister() -> None:
-    for module in reversed(_modules):
+    for module in reversed(_modules()):
         module.unregister()

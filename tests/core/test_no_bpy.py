@@ -1,0 +1,16 @@
+"""The pure layers import without Blender: the core, the inference session, training and evaluation."""
+
+import subprocess
+import sys
+
+
+def test_core_inference_and_evaluation_never_import_bpy():
+    code = (
+        "import sys, pkgutil, importlib, eld_blender.core as core\n"
+        "for m in pkgutil.iter_modules(core.__path__): importlib.import_module('eld_blender.core.' + m.name)\n"
+        "import eld_blender.inference, model_export.evaluate\n"
+        "from eld_blender.inference import load_model; load_model('eld')\n"
+        "print(sorted(m for m in sys.modules if m == 'bpy' or m.startswith('bpy.')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
