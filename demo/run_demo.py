@@ -26,7 +26,6 @@ import numpy as np
 
 from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.cleanup import Z_UP_TO_Y_UP
-from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.corruption import gap_mask
 from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, LEFT_KNEE, MODEL_JOINTS
 from eld_blender.core.metrics import accel_error, ble_cm, masked_rmse_cm, rmse_cm
@@ -53,6 +52,7 @@ def start_blender():
     (target / "blender_manifest.toml").symlink_to(REPO / "blender_manifest.toml")
     import bpy
 
+    # isort: split
     import addon_utils  # Blender's own module, importable once bpy is
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
