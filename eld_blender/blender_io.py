@@ -238,9 +238,10 @@ def _curve_keys(fcurve) -> npt.NDArray[np.float64]:
 
 @dataclass
 class _Channel:
-    """One bone property's F-curves, by array index."""
+    """One bone property's F-curves, by array index, with their keys read once."""
 
     curves: dict[int, object] = field(default_factory=dict)
+    keys: dict[int, npt.NDArray[np.float64]] = field(default_factory=dict)  # (keys, 2) frame, value
 
 
 def _bone_channels(fcurves, bone_names: tuple[str, ...]) -> tuple[dict[tuple[str, str], _Channel], list[str]]:
@@ -250,7 +251,9 @@ def _bone_channels(fcurves, bone_names: tuple[str, ...]) -> tuple[dict[tuple[str
     for fc in fcurves or ():
         match = _BONE_PATH.match(fc.data_path)
         if match and _unescape(match.group(1)) in names:
-            channels.setdefault((_unescape(match.group(1)), match.group(2)), _Channel()).curves[fc.array_index] = fc
+            channel = channels.setdefault((_unescape(match.group(1)), match.group(2)), _Channel())
+            channel.curves[fc.array_index] = fc
+            channel.keys[fc.array_index] = _curve_keys(fc)
         elif fc.data_path in _OBJECT_TRANSFORMS:
             other.append(fc.data_path)
     return channels, other
@@ -284,15 +287,15 @@ def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, first: int, 
     frames = np.arange(first, last + 1, dtype=np.float64)
     for (name, prop), channel in channels.items():
         if prop == "scale":
-            values = np.concatenate([_curve_keys(fc)[:, 1] for fc in channel.curves.values()])
+            values = np.concatenate([keys[:, 1] for keys in channel.keys.values()])
             if values.size and np.abs(values - 1.0).max() > 1e-6:
                 reasons.append(f"scale keys on {name}")
             continue
-        for fc in channel.curves.values():
+        for index, fc in channel.curves.items():
             if fc.mute or len(fc.modifiers):
                 reasons.append(f"muted curves or modifiers on {name}")
                 break
-            keys = _curve_keys(fc)[:, 0]
+            keys = channel.keys[index][:, 0]
             inside = keys[(keys >= first - 1e-6) & (keys <= last + 1e-6)]
             if len(inside) != len(frames) or np.abs(inside - frames).max(initial=0.0) > 1e-6:
                 reasons.append(f"keys not on every frame for {name}")
@@ -324,9 +327,11 @@ def _keyed_frames(channel: _Channel | None, frames: npt.NDArray[np.int64]) -> np
     keyed = np.ones(len(frames), dtype=bool)
     if channel is None:
         return keyed
-    for fc in channel.curves.values():
-        keys = np.round(_curve_keys(fc)[:, 0]).astype(np.int64)
-        keyed &= np.isin(frames, keys)
+    for keys in channel.keys.values():
+        at = np.round(keys[:, 0]).astype(np.int64) - frames[0]
+        has = np.zeros(len(frames), dtype=bool)
+        has[at[(at >= 0) & (at < len(frames))]] = True
+        keyed &= has
     return keyed
 
 
@@ -397,8 +402,7 @@ def _read_fast(obj, rig: Rig, channels, frames):
             values = np.broadcast_to(static, (n_frames, len(static))).copy()
             channel = channels.get((name, prop))
             if channel is not None:
-                for index, fc in channel.curves.items():
-                    keys = _curve_keys(fc)
+                for index, keys in channel.keys.items():
                     start = int(np.searchsorted(keys[:, 0], first - 0.5))
                     values[:, index] = keys[start : start + n_frames, 1]
             values, bad = _fill_nan_rows(values)
@@ -406,8 +410,11 @@ def _read_fast(obj, rig: Rig, channels, frames):
             if prop == "location":
                 translations[:, k] = 0.0 if rig.connected[k] else values
             else:
-                rotations[:, k] = mode_to_rotations(values, mode)
                 values_per_bone.append(values)
+    for mode in set(rig.rotation_modes):  # one conversion per rotation mode, all its bones at once
+        bones = [k for k, m in enumerate(rig.rotation_modes) if m == mode]
+        stacked = np.stack([values_per_bone[k] for k in bones], axis=1)  # (frames, bones, 3 or 4)
+        rotations[:, bones] = mode_to_rotations(stacked, mode)
     return rotations, translations, values_per_bone, nan_rows["rotation"], nan_rows["location"]
 
 

@@ -52,6 +52,11 @@ class CleanupResult:
     summary: dict = field(default_factory=dict)
 
 
+#: Frames per block in the pose stages: long takes are worked through in blocks, so memory stays
+#: bounded (a 100,000-frame take would otherwise hold several GB of rotation matrices at once).
+CHUNK_FRAMES = 4096
+
+
 def model_joint_positions(
     skeleton: Skeleton,
     rotations: npt.NDArray,
@@ -60,8 +65,12 @@ def model_joint_positions(
     root_matrix: npt.NDArray | None = None,
 ) -> npt.NDArray[np.float64]:
     """(frames, 22, 3) world positions of the mapped model joints (Blender axes), NaN if unmapped."""
-    heads, world_rot = forward_kinematics(skeleton, rotations, translations, root_matrix)
-    return joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))
+    out = np.empty((len(rotations), len(joint_map.bone_index), 3))
+    for start in range(0, len(rotations), CHUNK_FRAMES):
+        block = slice(start, start + CHUNK_FRAMES)
+        heads, world_rot = forward_kinematics(skeleton, rotations[block], translations[block], root_matrix)
+        out[block] = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))
+    return out
 
 
 def rest_lengths_for(
@@ -153,11 +162,19 @@ def clean_take(
     cleaned[:, unmapped] = np.nan  # nothing to aim for: those bones keep their rotations
     stage("enforce")
 
-    new_rot, new_trans = solve_pose(
-        skeleton, rotations, translations, cleaned @ Z_UP_TO_Y_UP, joint_map, root_matrix=root_matrix
-    )
+    targets = cleaned @ Z_UP_TO_Y_UP
+    new_rot = np.empty_like(rotations)
+    new_trans = np.empty_like(translations)
+    result_world = np.empty_like(world)
+    top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
+    for start in range(0, n_frames, CHUNK_FRAMES):
+        block = slice(start, start + CHUNK_FRAMES)
+        new_rot[block], new_trans[block], heads, world_rot = solve_pose(
+            skeleton, rotations[block], translations[block], targets[block], joint_map, top, return_pose=True
+        )
+        points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))  # armature space
+        result_world[block] = points @ top[:3, :3].T + top[:3, 3]
     stage("solve")
-    result_world = model_joint_positions(skeleton, new_rot, new_trans, joint_map, root_matrix)
     change = np.linalg.norm(result_world - world, axis=-1)[:, joint_map.mapped]  # (frames, mapped joints)
     change = np.where(np.isfinite(change), change, 0.0)
     summary = {

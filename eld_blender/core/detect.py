@@ -6,7 +6,6 @@ these two are facts of the joint positions, vectorised over frames.
 
 from __future__ import annotations
 
-import warnings
 
 import numpy as np
 import numpy.typing as npt
@@ -40,13 +39,20 @@ def detect_spikes(
         return spikes
     second = joint_positions[2:] - 2 * joint_positions[1:-1] + joint_positions[:-2]  # row r: frame r + 1
     size = np.linalg.norm(second, axis=-1)
-    with warnings.catch_warnings():  # unmapped joints are NaN throughout: their median is NaN, never a spike
-        warnings.simplefilter("ignore", RuntimeWarning)
-        median = np.nanmedian(size, axis=0)
-        spread = 1.4826 * np.nanmedian(np.abs(size - median), axis=0)
-    floor = np.maximum(np.nan_to_num(spread), 1e-9)
+    seen = np.isfinite(size)
+    median = np.zeros(n_joints)
+    spread = np.zeros(n_joints)
+    full = seen.all(axis=0)  # joints seen throughout: plain medians (nanmedian is much slower)
+    if full.any():
+        median[full] = np.median(size[:, full], axis=0)
+        spread[full] = 1.4826 * np.median(np.abs(size[:, full] - median[full]), axis=0)
+    for j in np.flatnonzero(~full & seen.any(axis=0)):  # joints missing in some frames
+        values = size[seen[:, j], j]
+        median[j] = np.median(values)
+        spread[j] = 1.4826 * np.median(np.abs(values - median[j]))
+    floor = np.maximum(spread, 1e-9)
     middle = size[1:-1]  # frames 2 .. n - 3, with a neighbour row on each side
-    standing_out = (middle - np.nan_to_num(median)) / floor > threshold
+    standing_out = (middle - median) / floor > threshold
     far = middle / 2 >= min_jump  # the jump itself is half the middle second difference
     echo = np.ones_like(standing_out)
     for neighbour in (second[:-2], second[2:]):

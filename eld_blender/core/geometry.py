@@ -69,8 +69,10 @@ def solve_pose(
     target_positions: npt.NDArray,  # (frames, model joints, 3) cleaned positions, NaN = leave free
     joint_map: ResolvedJointMap,
     root_matrix: npt.NDArray | None = None,  # (4, 4) object matrix the positions are given in
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Local rotations and translations that put the mapped bone points on ``target_positions``.
+    return_pose: bool = False,
+):
+    """Local rotations and translations that put the mapped bone points on ``target_positions``
+    (with ``return_pose``, also the solved pose's joint positions and world rotations, armature space).
 
     Each joint whose head is mapped (and the root) is turned, in hierarchy order, so that the
     vectors to the next mapped points below it (its own mapped tail, and the heads of the nearest
@@ -137,6 +139,8 @@ def solve_pose(
         wanted = np.stack(goal) - world_pos[:, j][None]
         world_rot[:, j] = _aim(current, wanted) @ start
         new_rot[:, j] = np.swapaxes(base_rot, -1, -2) @ world_rot[:, j]
+    if return_pose:
+        return new_rot, translations, world_pos, world_rot
     return new_rot, translations
 
 

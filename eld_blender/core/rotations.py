@@ -31,14 +31,36 @@ def axis_rotation(axis: int, angles: FloatArray) -> FloatArray:
 
 
 def euler_to_matrix(angles: FloatArray, order: str) -> FloatArray:
-    """(..., 3) Euler angles (x, y, z) in radians -> (..., 3, 3), first axis of ``order`` applied first."""
+    """(..., 3) Euler angles (x, y, z) in radians -> (..., 3, 3), first axis of ``order`` applied first.
+
+    Composed as quaternions (elementwise, much faster than stacked 3x3 products) and turned into
+    a matrix once: R = R_last @ R_middle @ R_first.
+    """
     angles = np.asarray(angles, dtype=np.float64)
     result = None
     for letter in order:
         axis = _AXIS_INDEX[letter]
-        r = axis_rotation(axis, angles[..., axis])
-        result = r if result is None else r @ result
-    return result
+        half = 0.5 * angles[..., axis]
+        q = np.zeros(angles.shape[:-1] + (4,))
+        q[..., 0] = np.cos(half)
+        q[..., 1 + axis] = np.sin(half)
+        result = q if result is None else quaternion_multiply(q, result)
+    return quaternion_to_matrix(result)
+
+
+def quaternion_multiply(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Hamilton product of (..., 4) quaternions (w, x, y, z): the rotation b, then a."""
+    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=-1,
+    )
 
 
 def _order_parity(order: str) -> tuple[int, int, int, float]:
@@ -58,9 +80,9 @@ def matrix_to_euler(matrices: FloatArray, order: str, reference: FloatArray | No
     m = np.asarray(matrices, dtype=np.float64)
     i, j, k, parity = _order_parity(order)
     sin_b = np.clip(-parity * m[..., k, i], -1.0, 1.0)
-    b = np.arcsin(sin_b)
-    cos_b = np.sqrt(np.maximum(0.0, 1.0 - sin_b * sin_b))
-    regular = cos_b > 1e-9
+    cos_b = np.hypot(m[..., k, j], m[..., k, k])  # accurate near lock, where sqrt(1 - sin^2) is not
+    b = np.arctan2(sin_b, cos_b)
+    regular = cos_b > 1e-7  # closer to lock the first and last angle are ill-conditioned: treat as locked
     a = np.where(regular, np.arctan2(parity * m[..., k, j], m[..., k, k]), 0.0)
     c = np.where(
         regular,

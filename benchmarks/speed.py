@@ -1,0 +1,145 @@
+"""Speed of "Denoise Selected Action" on a 10,000-frame take, against Blender's own Butterworth.
+
+The take is real CMU takes of the data's 43-bone skeleton joined end to end (lead-ins dropped),
+imported with Blender's BVH importer. The operator runs on it with the shipped model; each stage's
+time is printed (read, detect, infer, enforce, solve, plan, write). In the same run Blender's
+built-in ``graph.butterworth_smooth`` smooths a copy of the same action, and the ratio is printed.
+With ``--memory-frames N`` (default 100,000) a second take of N frames is denoised and the extra
+memory measured: the peak of numpy/Python allocations during the operator (tracemalloc) and the
+growth of the process's peak resident size. Last line: one JSON object.
+
+    .venv/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import shutil
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+from eld_blender.core.bvh import read_bvh, write_bvh
+from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
+from eld_blender.core.skeleton import Motion
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"
+TAKES = ["14_12.bvh.gz", "14_30.bvh.gz", "14_29.bvh.gz", "02_10.bvh.gz", "14_17.bvh.gz", "02_01.bvh"]
+
+
+def joined_take(n_frames: int) -> Motion:
+    motions = [read_bvh(DATA / t) for t in TAKES]
+    names = motions[0].skeleton.joint_names
+    assert all(m.skeleton.joint_names == names for m in motions)
+    parts, total = [], 0
+    while total < n_frames:
+        for m in motions:
+            parts.append(m.channels[CMU_LEAD_IN_FRAMES:])
+            total += len(parts[-1])
+    return Motion(motions[0].skeleton, np.concatenate(parts)[:n_frames], motions[0].frame_time_s)
+
+
+def import_take(bpy, motion: Motion, work: Path):
+    path = work / f"joined_{motion.n_frames}.bvh"
+    write_bvh(motion, path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    from demo.run_demo import ADDON
+
+    import addon_utils
+
+    addon_utils.enable(ADDON, default_set=True)
+    start = time.perf_counter()
+    bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, update_scene_duration=True)
+    return bpy.context.object, time.perf_counter() - start
+
+
+def butterworth_seconds(bpy, obj, action) -> float:
+    """Blender's own Butterworth smoothing of every key of ``action``, in a Graph Editor."""
+    from bl_ext.user_default.eld_blender.blender_io import action_fcurves
+
+    obj.animation_data.action = action
+    if hasattr(obj.animation_data, "action_slot") and obj.animation_data.action_slot is None and len(action.slots):
+        obj.animation_data.action_slot = action.slots[0]
+    window = bpy.context.window_manager.windows[0]
+    area = window.screen.areas[0]
+    area.type = "GRAPH_EDITOR"
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    area.spaces.active.dopesheet.show_only_selected = False
+    for fc in action_fcurves(obj):
+        fc.select = True
+        fc.keyframe_points.foreach_set("select_control_point", np.ones(len(fc.keyframe_points), dtype=bool))
+    with bpy.context.temp_override(window=window, area=area, region=region):
+        start = time.perf_counter()
+        result = bpy.ops.graph.butterworth_smooth()
+        seconds = time.perf_counter() - start
+    assert result == {"FINISHED"}, result
+    return seconds
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux reports kB
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=10_000)
+    parser.add_argument("--memory-frames", type=int, default=100_000, help="0 skips the memory run")
+    args = parser.parse_args(argv)
+
+    from demo.run_demo import start_blender
+
+    bpy, user = start_blender()
+    work = Path(tempfile.mkdtemp(prefix="eld_bench_"))
+    try:
+        obj, import_s = import_take(bpy, joined_take(args.frames), work)
+        copy = obj.animation_data.action.copy()  # the same keys, for Butterworth afterwards
+        from bl_ext.user_default.eld_blender.denoise import denoise_armature
+        from bl_ext.user_default.eld_blender.inference import load_model
+
+        load_model("eld")  # the session is created once per model and cached, as in a Blender session
+        summary = denoise_armature(obj, keep_original=False)
+        butterworth_s = butterworth_seconds(bpy, obj, copy)
+        stages = summary["timings"]
+        total_s = summary["seconds"]
+        print(f"take: {args.frames} frames, {len(obj.pose.bones)} bones ({len(TAKES)} CMU takes joined)")
+        print(f"  BVH import (not counted)   {import_s:7.3f} s")
+        for name in ("read", "detect", "infer", "enforce", "solve", "measure", "plan", "write"):
+            print(f"  {name:26s} {stages.get(name, 0.0):7.3f} s")
+        print(f"  operator total             {total_s:7.3f} s  (read path: {summary['read_path']})")
+        print(f"  graph.butterworth_smooth   {butterworth_s:7.3f} s")
+        print(f"  ratio                      {total_s / butterworth_s:7.2f}x")
+        record = dict(
+            frames=args.frames,
+            total_s=total_s,
+            butterworth_s=butterworth_s,
+            ratio=total_s / butterworth_s,
+            stages=stages,
+            read_path=summary["read_path"],
+        )
+        if args.memory_frames:
+            obj, _ = import_take(bpy, joined_take(args.memory_frames), work)
+            rss_before = peak_rss_mb()
+            tracemalloc.start()
+            big = denoise_armature(obj, keep_original=False)
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            rss_growth = peak_rss_mb() - rss_before
+            print(f"memory: {args.memory_frames} frames in {big['seconds']:.1f} s, peak allocations "
+                  f"{peak / 1e6:.0f} MB, peak resident growth {rss_growth:.0f} MB")  # fmt: skip
+            record.update(memory_frames=args.memory_frames, memory_peak_mb=peak / 1e6, rss_growth_mb=rss_growth,
+                          memory_total_s=big["seconds"])  # fmt: skip
+        print(json.dumps(record))
+    finally:
+        shutil.rmtree(user, ignore_errors=True)
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
