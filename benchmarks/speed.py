@@ -49,9 +49,9 @@ def import_take(bpy, motion: Motion, work: Path):
     path = work / f"joined_{motion.n_frames}.bvh"
     write_bvh(motion, path)
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    from demo.run_demo import ADDON
+    import addon_utils  # Blender's own module (bpy is imported)
 
-    import addon_utils
+    from demo.run_demo import ADDON
 
     addon_utils.enable(ADDON, default_set=True)
     start = time.perf_counter()

@@ -10,7 +10,7 @@ Reading has two paths that give the same pose (tested against Blender's evaluate
   frame by frame and each bone's armature-space matrix read with one ``foreach_get`` per frame.
 
 Writing computes every F-curve's new keys first, then sets them with ``foreach_set``, once. The
-frames and interpolation of existing keys are kept; keys are added only where a dense take had
+frames and interpolation of existing keys are kept; keys are added only where a dense curve had
 gaps (the frames the model filled).
 
 Blender 4.2 and 4.3 keep F-curves in ``Action.fcurves``; 4.4+ in layered actions, where they live
@@ -52,7 +52,9 @@ _OBJECT_TRANSFORMS = {
 }
 _INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
 _ROTATION_PROPERTY = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
-#: A take is dense (mocap) when this share of its frames carry keys: then frames some bones lack
+#: A curve is dense (mocap) when this share of its keys are one frame after the previous key: then
+#: the frames it skips are gaps (lost markers) to fill and key. Curves simplified by an exporter or
+#: keyed by hand skip irregularly and are not dense: the frames between their keys are not missing.
 #: keys on are gaps, to be filled and keyed.
 DENSE_SHARE = 0.9
 
@@ -190,7 +192,7 @@ class Take:
     rotation_values: list[npt.NDArray[np.float64]]  # per bone (frames, 3 or 4) in its rotation mode
     root_matrix: npt.NDArray[np.float64]  # (4, 4) object world matrix
     path: str  # "fast" or "evaluated"
-    dense: bool  # keys on (nearly) every frame: gaps are filled with new keys
+    dense_channels: set  # (bone name, property) of dense curves: their gaps are filled with new keys
     missing_rotation: npt.NDArray[np.bool_]  # (frames, bones) no key, or a NaN key, for the bone's rotation
     missing_location: npt.NDArray[np.bool_]  # (frames, bones) ... for its location
     reasons: list[str] = field(default_factory=list)  # why the evaluated path was taken
@@ -322,6 +324,14 @@ def _fill_nan_rows(values: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray[np.boo
     return out, bad
 
 
+def _is_dense(channel: _Channel, first: int, last: int) -> bool:
+    for keys in channel.keys.values():
+        inside = keys[(keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6), 0]
+        if len(inside) < 2 or np.mean(np.abs(np.diff(inside) - 1.0) < 1e-6) < DENSE_SHARE:
+            return False
+    return True
+
+
 def _keyed_frames(channel: _Channel | None, frames: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
     """(frames,) True where every curve of the channel has a key."""
     keyed = np.ones(len(frames), dtype=bool)
@@ -351,18 +361,15 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
     if force_evaluated:
         reasons.append("asked for")
 
-    # Which channels have keys where: gaps in a dense take are missing joints.
-    any_key = np.zeros(n_frames, dtype=bool)
+    # Which channels have keys where: the frames a dense curve skips are missing joints.
     keyed = {"location": np.ones((n_frames, n_bones), bool), "rotation": np.ones((n_frames, n_bones), bool)}
+    dense_channels = set()
     for k, name in enumerate(rig.bone_names):
         for kind, prop in (("location", "location"), ("rotation", rotation_property(rig.rotation_modes[k]))):
             channel = channels.get((name, prop))
-            if channel is not None:
+            if channel is not None and _is_dense(channel, first, last):
+                dense_channels.add((name, prop))
                 keyed[kind][:, k] = _keyed_frames(channel, frames)
-                any_key |= keyed[kind][:, k]
-    dense = bool(any_key.mean() >= DENSE_SHARE) if n_frames else False
-    if not dense:  # sparse keys are the animator's: nothing is missing between them
-        keyed = {kind: np.ones_like(value) for kind, value in keyed.items()}
 
     root_matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not reasons:
@@ -380,7 +387,7 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
         values,
         root_matrix,
         path,
-        dense,
+        dense_channels,
         ~keyed["rotation"] | nan_rot,
         ~keyed["location"] | nan_loc,
         reasons,
@@ -562,7 +569,8 @@ def plan_write(
             path = f'pose.bones["{bpy.utils.escape_identifier(name)}"].{prop}'
             for index in range(values.shape[1]):
                 fc = channel.curves.get(index) if channel is not None else None
-                plans.append(_plan_curve(fc, path, index, name, take.frames, values[:, index], take.dense))
+                dense = (name, prop) in take.dense_channels
+                plans.append(_plan_curve(fc, path, index, name, take.frames, values[:, index], dense))
     return plans
 
 

@@ -31,20 +31,24 @@ class DenoiseError(RuntimeError):
     """Why a denoise could not run; the action is unchanged."""
 
 
+def joint_map_from_names(names: list[str], preset: str = "AUTO") -> JointMap:
+    """A preset's joint map ("AUTO": the best one) spelled with these bone names."""
+    if preset == "AUTO":
+        return auto_joint_map(names)
+    if preset not in PRESETS:
+        raise DenoiseError(f"unknown joint-map preset {preset!r}; choose AUTO or one of {', '.join(PRESETS)}")
+    return preset_for_bones(PRESETS[preset], names)
+
+
 def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
     """The joint map an armature uses: "AUTO" (best preset), a preset name, or "CUSTOM" (stored on it)."""
-    names = [b.name for b in obj.data.bones]
     if preset == "CUSTOM":
         items = obj.data.eld_joint_map
         if not len(items):
             raise DenoiseError("the armature has no custom joint map: fill it from a preset first")
         points = {i.joint: BonePoint(i.bone, "tail" if i.use_tail else "head") for i in items if i.bone}
         return JointMap(points, name="custom")
-    if preset == "AUTO":
-        return auto_joint_map(names)
-    if preset not in PRESETS:
-        raise DenoiseError(f"unknown joint-map preset {preset!r}; choose one of {', '.join(PRESETS)}")
-    return preset_for_bones(PRESETS[preset], names)
+    return joint_map_from_names([b.name for b in obj.data.bones], preset)
 
 
 def selected_bone_names(obj: bpy.types.Object) -> set[str]:
@@ -188,6 +192,40 @@ def denoise_armature(
         return summary
     except (blender_io.ReadError, CleanupError, ModelError) as exc:
         raise DenoiseError(str(exc)) from exc
+
+
+def analyse_armature(
+    obj: bpy.types.Object,
+    *,
+    model: str = "eld",
+    custom_model_path: str = "",
+    threads: int = 0,
+    frame_range: str = "ACTION",
+    frame_start: int = 1,
+    frame_end: int = 250,
+    joint_map: str = "AUTO",
+    **_unused,
+) -> dict:
+    """What a denoise would find (jitter, gaps, spikes per mapped bone), changing nothing."""
+    from .core.cleanup import analyse_take
+
+    if obj is None or obj.type != "ARMATURE" or obj.animation_data is None or obj.animation_data.action is None:
+        raise DenoiseError("select an armature with an action")
+    try:
+        first, last = blender_io.frame_range(obj, frame_range, (frame_start, frame_end))
+        rig = blender_io.armature_rig(obj)
+        resolved = joint_map_for(obj, joint_map).resolve(rig.bone_names)
+        take = blender_io.read_take(obj, first, last)
+        denoiser = load_model(model_path(model, custom_model_path), threads)
+    except (blender_io.ReadError, ModelError) as exc:
+        raise DenoiseError(str(exc)) from exc
+    found = analyse_take(
+        rig.skeleton, take.rotations, take.translations, resolved, denoiser.body_scale, take.root_matrix,
+        take.missing_joints(resolved), rig.bone_names,
+    )  # fmt: skip
+    scene = bpy.context.scene
+    found.update(armature=obj.name, fps=scene.render.fps / scene.render.fps_base, read_path=take.path)
+    return found
 
 
 def summary_line(summary: dict) -> str:

@@ -193,3 +193,60 @@ def clean_take(
     stage("measure")
     summary["seconds"] = timings
     return CleanupResult(new_rot, new_trans, world, result_world, missing, summary)
+
+
+def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDArray[np.float64]:
+    """(joints,) estimated jitter per joint, cm: white noise of sigma per coordinate gives second
+    differences of variance 6 sigma^2 each, while motion at mocap rates barely contributes (10 m/s^2
+    at 120 fps is 0.07 cm per frame^2). The median keeps spikes and fast moves out of it."""
+    second = joint_positions[2:] - 2 * joint_positions[1:-1] + joint_positions[:-2]
+    squared = np.sum(second**2, axis=-1)  # (frames - 2, joints)
+    out = np.full(joint_positions.shape[1], np.nan)
+    for j in range(joint_positions.shape[1]):
+        values = squared[np.isfinite(squared[:, j]), j]
+        if len(values):  # the median of a chi-square with 3 degrees of freedom is 2.366 x its mean / 3
+            out[j] = np.sqrt(np.median(values) / (18.0 * 2.366 / 3.0)) * cm_per_unit
+    return out
+
+
+def analyse_take(
+    skeleton: Skeleton,
+    rotations: npt.NDArray,
+    translations: npt.NDArray,
+    joint_map: ResolvedJointMap,
+    body_scale: Callable[[npt.NDArray], float],
+    root_matrix: npt.NDArray | None = None,
+    missing_keys: npt.NDArray[np.bool_] | None = None,
+    bone_names: tuple[str, ...] | None = None,
+) -> dict:
+    """What a cleanup would find, without cleaning: per mapped joint its bone, jitter (cm), frames
+    with missing keys, spikes and stretched bones; nothing is changed."""
+    world = model_joint_positions(skeleton, rotations, translations, joint_map, root_matrix)
+    rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
+    cm_per_unit = 1.0 / body_scale(rest_lengths)
+    positions = world @ Z_UP_TO_Y_UP.T
+    missing_keys = np.zeros(positions.shape[:2], bool) if missing_keys is None else missing_keys
+    spikes = detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit) & ~missing_keys
+    stretched = bone_length_violations(positions, rest_lengths) & ~missing_keys
+    jitter = jitter_cm(np.where(missing_keys[..., None], np.nan, positions), cm_per_unit)
+    names = bone_names or skeleton.joint_names
+    joints = {}
+    for m, bone in enumerate(joint_map.bone_index):
+        if bone < 0:
+            continue
+        joints[MODEL_JOINTS[m]] = {
+            "bone": names[bone] + (" (tail)" if joint_map.use_tail[m] else ""),
+            "jitter_cm": None if not np.isfinite(jitter[m]) else round(float(jitter[m]), 4),
+            "gap_frames": int(missing_keys[:, m].sum()),
+            "spikes": int(spikes[:, m].sum()),
+            "stretched_frames": int(stretched[:, m].sum()),
+        }
+    return {
+        "frames": int(len(positions)),
+        "joints_mapped": int(joint_map.mapped.sum()),
+        "joints_missing": list(joint_map.missing),
+        "gaps_found": int(missing_keys[:, joint_map.mapped].sum()),
+        "spikes_found": int(spikes.sum()),
+        "mean_jitter_cm": float(np.nanmean(jitter)) if np.isfinite(jitter).any() else None,
+        "joints": joints,
+    }

@@ -6,7 +6,6 @@ these two are facts of the joint positions, vectorised over frames.
 
 from __future__ import annotations
 
-
 import numpy as np
 import numpy.typing as npt
 

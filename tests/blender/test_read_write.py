@@ -34,7 +34,7 @@ def test_fast_and_evaluated_reads_match_blenders_pose_on_a_scaled_rotated_armatu
     io = addon("blender_io")
     first, last = io.frame_range(obj, "ACTION")
     fast = io.read_take(obj, first, last)
-    assert fast.path == "fast" and fast.reasons == [] and fast.dense
+    assert fast.path == "fast" and fast.reasons == [] and len(fast.dense_channels) == 44
     sample = np.linspace(0, len(fast.frames) - 1, 15).astype(int)
     assert _against_blender(obj, fast, sample) < 1e-4  # Blender units (here metres)
     evaluated = io.read_take(obj, first, last, force_evaluated=True)
@@ -66,7 +66,7 @@ def test_every_rotation_mode_reads_and_writes_the_same_pose(blender, cmu_dir, tm
         [np.zeros((len(before.frames), 3 if len(m) == 3 else 4)) for m in changed.rig.rotation_modes],
         before.root_matrix,
         "fast",
-        True,
+        set(),
         before.missing_rotation,
         before.missing_location,
     )
@@ -89,7 +89,7 @@ def test_gaps_in_the_keys_are_read_as_missing_joints(blender, cmu_dir, tmp_path)
             for key in [k for k in fc.keyframe_points if 100 <= k.co[0] <= 159][::-1]:
                 fc.keyframe_points.remove(key)
     take = io.read_take(obj, 1, 344)
-    assert take.path == "evaluated" and take.dense
+    assert take.path == "evaluated" and ("lThigh", "rotation_euler") in take.dense_channels
     from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS
 
     missing = take.missing_joints(CMU_BVH_JOINT_MAP.resolve(take.rig.bone_names))

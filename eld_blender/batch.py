@@ -1,0 +1,510 @@
+"""Headless batch cleanup of a mocap library: .bvh, .fbx and .blend files and folders.
+
+    python -m eld_blender.batch INPUT... -o DIR [options]
+    blender -b --python-exit-code 1 --python eld_blender/batch.py -- INPUT... -o DIR [options]
+
+Both forms run this one entry point with the same behaviour. Each output keeps its input's format
+and relative path under DIR; inputs are only read. Outputs are written to a temporary name beside
+their target and renamed, so an interrupted run leaves no half-written file (``--skip-existing``
+resumes it). Progress goes to stderr, the report (``--report``) to JSON; the exit code is 0 when
+every file succeeded (or was skipped), 1 when any failed, 2 for bad usage.
+
+* .bvh: read and written by the add-on's own BVH reader and writer (the file's hierarchy, channel
+  layout, units and Y-up axes are kept, which Blender's BVH exporter does not), cleaned by the
+  same core path as the operator (``core.cleanup.clean_take``) with the rig seen Z up as Blender's
+  importer shows it.
+* .fbx: Blender's FBX importer, the operator's worker (``denoise.denoise_armature``) on every
+  animated armature, Blender's FBX exporter.
+* .blend: opened, every animated armature cleaned by the operator's worker (the original action
+  kept with a fake user, as the operator does), saved as a copy.
+
+``--jobs N`` runs N worker processes of the same form (``python -m ...`` or ``blender -b ...``),
+each taking the next file when it is done; a worker that dies marks its file failed and is replaced.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+if __package__ in (None, ""):  # run as a file: blender -b --python eld_blender/batch.py -- ...
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from eld_blender.batch import main, script_arguments
+
+    sys.exit(main(script_arguments(sys.argv)))
+
+import argparse
+import json
+import os
+import selectors
+import subprocess
+import time
+import traceback
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+FORMATS = (".bvh", ".fbx", ".blend")
+RECORD_PREFIX = "ELD-BATCH-RECORD "
+#: BVH (Y up) seen as Blender's BVH importer shows it (Z up): (x, y, z) -> (x, -z, y).
+Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+
+
+def script_arguments(argv: list[str]) -> list[str]:
+    """The batch's own arguments: after ``--`` when Blender runs the script, else after the program."""
+    return argv[argv.index("--") + 1 :] if "--" in argv else argv[1:]
+
+
+@dataclass(frozen=True)
+class Options:
+    model: str = "eld"
+    custom_model_path: str = ""
+    strength: float = 1.0
+    frame_range: str = "ACTION"  # ACTION, or START-END
+    fill_gaps: bool = True
+    enforce_bone_lengths: bool = True
+    joint_map: str = "AUTO"
+    dry_run: bool = False
+    plots: bool = False
+    threads: int = 0
+
+    def denoise_keywords(self) -> dict:
+        start, end = self.custom_range() or (1, 250)
+        return dict(
+            model=self.model,
+            custom_model_path=self.custom_model_path,
+            threads=self.threads,
+            strength=self.strength,
+            frame_range="CUSTOM" if self.custom_range() else "ACTION",
+            frame_start=start,
+            frame_end=end,
+            fill_gaps=self.fill_gaps,
+            enforce_bone_lengths=self.enforce_bone_lengths,
+            joint_map=self.joint_map,
+        )
+
+    def custom_range(self) -> tuple[int, int] | None:
+        if self.frame_range == "ACTION":
+            return None
+        start, end = self.frame_range.split("-")
+        return int(start), int(end)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="eld_blender.batch", description="Denoise every armature's animation in .bvh, .fbx and .blend files."
+    )
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="files and folders")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--recursive", action="store_true", help="look into sub-folders of folder inputs")
+    p.add_argument("--model", default="eld", help="eld (default), eld_paper, or a path to an .onnx model")
+    p.add_argument("--strength", type=float, default=1.0, help="0 keeps the original, 1 the cleaned motion")
+    p.add_argument("--frame-range", default="ACTION", help="ACTION (default, every keyed frame) or START-END")
+    p.add_argument("--no-fill-gaps", dest="fill_gaps", action="store_false", help="refuse missing and NaN keys")
+    p.add_argument(
+        "--no-bone-lengths", dest="enforce_bone_lengths", action="store_false", help="do not enforce rest lengths"
+    )
+    p.add_argument("--joint-map", default="AUTO", help="AUTO, cmu_bvh, mixamo, smpl or unreal")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--report", type=Path, help="write the JSON report here")
+    p.add_argument("--plots", action="store_true", help="a before/after PNG beside each output")
+    p.add_argument("--dry-run", action="store_true", help="analyse only: jitter, gaps and spikes per bone")
+    p.add_argument("--skip-existing", action="store_true", help="skip inputs whose output exists (resume)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    return p
+
+
+def find_inputs(inputs: list[str], recursive: bool) -> list[tuple[Path, Path]]:
+    """(path, output path relative to DIR) for every motion file named or inside a named folder."""
+    found: list[tuple[Path, Path]] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            pattern = "**/*" if recursive else "*"
+            for file in sorted(path.glob(pattern)):
+                if file.is_file() and file.suffix.lower() in FORMATS:
+                    found.append((file, file.relative_to(path)))
+        else:  # a file (or an unreadable path, which fails as one)
+            found.append((path, Path(path.name)))
+    return found
+
+
+# --- one file ------------------------------------------------------------------------------------
+
+
+def _partial(target: Path) -> Path:
+    """A temporary name beside ``target`` with its suffix (exporters check it)."""
+    return target.with_name(f".{target.stem}.partial-{os.getpid()}{target.suffix}")
+
+
+def _publish(partial: Path, target: Path) -> None:
+    os.replace(partial, target)
+
+
+def process_bvh(path: Path, target: Path, options: Options) -> dict:
+    from .core.bvh import read_bvh, write_bvh
+    from .core.cleanup import CleanupOptions, analyse_take, clean_take
+    from .core.geometry import motion_from_pose
+    from .core.skeleton import local_transforms
+    from .denoise import MIN_MAPPED_JOINTS, joint_map_from_names
+    from .inference import load_model
+
+    motion = read_bvh(path)
+    skeleton = motion.skeleton
+    resolved = joint_map_from_names(list(skeleton.joint_names), options.joint_map).resolve(skeleton.joint_names)
+    if int(resolved.mapped.sum()) < MIN_MAPPED_JOINTS or not resolved.mapped[0]:
+        raise ValueError(
+            f"only {int(resolved.mapped.sum())} of 22 model joints map onto this skeleton's joints "
+            f"(missing: {', '.join(resolved.missing)}); choose --joint-map"
+        )
+    frames = options.custom_range()
+    first, last = (1, motion.n_frames) if frames is None else frames  # Blender's numbering: file frame 0 is 1
+    if not (1 <= first <= last <= motion.n_frames):
+        raise ValueError(f"frame range {first}-{last} is outside the take's frames 1-{motion.n_frames}")
+    part = motion.frames(first - 1, last)
+    translations, rotations = local_transforms(part)
+    denoiser = load_model(options.custom_model_path or options.model, options.threads)
+    if options.dry_run:
+        return {"armatures": [path.stem], "fps": motion.fps, **analyse_take(
+            skeleton, rotations, translations, resolved, denoiser.body_scale, Y_UP_TO_Z_UP)}  # fmt: skip
+    result = clean_take(
+        skeleton,
+        rotations,
+        translations,
+        resolved,
+        denoiser,
+        CleanupOptions(
+            strength=options.strength, fill_gaps=options.fill_gaps, enforce_bone_lengths=options.enforce_bone_lengths
+        ),
+        root_matrix=Y_UP_TO_Z_UP,
+        first_frame=first,
+    )
+    cleaned_part = motion_from_pose(part, result.rotations, result.translations)
+    channels = motion.channels.copy()
+    channels[first - 1 : last] = cleaned_part.channels
+    cleaned = type(motion)(skeleton, channels, motion.frame_time_s, motion.source)
+    summary = result.summary
+    summary.pop("seconds", None)
+    partial = _partial(target)
+    try:
+        write_bvh(cleaned, partial)
+        _publish(partial, target)
+    finally:
+        partial.unlink(missing_ok=True)
+    if options.plots:
+        from .core.cleanup import Z_UP_TO_Y_UP
+
+        _plot(target, result.original_positions @ Z_UP_TO_Y_UP.T, result.cleaned_positions @ Z_UP_TO_Y_UP.T)
+    return {"armatures": [path.stem], "fps": motion.fps, **summary}
+
+
+def _blender_armatures(bpy) -> list:
+    return [
+        o for o in bpy.context.scene.objects
+        if o.type == "ARMATURE" and o.animation_data is not None and o.animation_data.action is not None
+    ]  # fmt: skip
+
+
+_registered_here = False
+
+
+def _ensure_registered(bpy) -> None:
+    """The add-on's classes and properties, registered by this process when no enabled add-on has."""
+    global _registered_here
+    if not hasattr(bpy.types.Object, "eld_original_action"):
+        from . import register
+
+        register()
+        _registered_here = True
+
+
+def _unregister() -> None:
+    """Undo :func:`_ensure_registered` (Blender 4.2's module crashes at exit with them registered)."""
+    global _registered_here
+    if _registered_here:
+        from . import unregister
+
+        unregister()
+        _registered_here = False
+
+
+def process_blender(path: Path, target: Path, options: Options) -> dict:
+    import bpy
+
+    from .denoise import analyse_armature, denoise_armature
+
+    suffix = path.suffix.lower()
+    if suffix == ".blend":
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+    else:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        _ensure_registered(bpy)
+        result = bpy.ops.import_scene.fbx(filepath=str(path))
+        if result != {"FINISHED"}:
+            raise ValueError(f"Blender's FBX importer could not read the file ({result})")
+    _ensure_registered(bpy)
+    armatures = _blender_armatures(bpy)
+    if not armatures:
+        raise ValueError("no armature with an action in this file")
+    records = []
+    for obj in armatures:
+        bpy.context.view_layer.objects.active = obj
+        if options.dry_run:
+            records.append(analyse_armature(obj, **options.denoise_keywords()))
+        else:
+            records.append(denoise_armature(obj, keep_original=suffix == ".blend", **options.denoise_keywords()))
+    if not options.dry_run:
+        partial = _partial(target)
+        try:
+            if suffix == ".blend":
+                bpy.ops.wm.save_as_mainfile(filepath=str(partial), copy=True, compress=False)
+            else:
+                bpy.ops.export_scene.fbx(filepath=str(partial), bake_anim=True, add_leaf_bones=False)
+            _publish(partial, target)
+        finally:
+            partial.unlink(missing_ok=True)
+    return _merge(records, [o.name for o in armatures])
+
+
+def _merge(records: list[dict], names: list[str]) -> dict:
+    """One record for a file from its armatures' summaries."""
+    out = {"armatures": names, "per_armature": records}
+    first = records[0]
+    for key in ("fps", "joints_mapped", "read_path"):
+        if key in first:
+            out[key] = first[key]
+    for key in ("frames", "gaps_filled", "spikes_filled", "gaps_found", "spikes_found"):
+        if key in first:
+            out[key] = int(sum(r[key] for r in records))
+    if "mean_correction_cm" in first:
+        weights = np.array([r["frames"] for r in records], dtype=float)
+        out["mean_correction_cm"] = float(np.average([r["mean_correction_cm"] for r in records], weights=weights))
+        out["max_correction_cm"] = float(max(r["max_correction_cm"] for r in records))
+        for key in ("bone_length_error_before_cm", "bone_length_error_after_cm"):
+            out[key] = float(np.average([r[key] for r in records], weights=weights))
+    if "joints" in first:
+        per_name = {n: r["joints"] for n, r in zip(names, records, strict=True)}
+        out["joints"] = first["joints"] if len(records) == 1 else per_name
+    return out
+
+
+def _plot(target: Path, before, after) -> None:
+    from .plots import before_after_png
+
+    before_after_png(before, after, target.with_suffix(target.suffix + ".png"), title=target.name)
+
+
+def process_file(path: Path, target: Path, options: Options, skip_existing: bool = False) -> dict:
+    """One input -> its output and its report record; never raises."""
+    started = time.perf_counter()
+    if os.environ.get("ELD_BATCH_CRASH_ON") == path.name:  # fault injection for the tests: a hard crash
+        os.abort()
+    record = {"path": str(path), "output": None if options.dry_run else str(target), "status": "ok", "error": None}
+    try:
+        if not options.dry_run and skip_existing and target.exists():
+            record.update(status="skipped", error="output exists", seconds=0.0)
+            return record
+        if not path.is_file():
+            raise FileNotFoundError(f"cannot read {path}: no such file")
+        if not os.access(path, os.R_OK):
+            raise PermissionError(f"cannot read {path}: permission denied")
+        suffix = path.suffix.lower()
+        if suffix not in FORMATS:
+            raise ValueError(f"unsupported file type {suffix!r} (use .bvh, .fbx or .blend)")
+        if not options.dry_run:
+            target.parent.mkdir(parents=True, exist_ok=True)
+        details = process_bvh(path, target, options) if suffix == ".bvh" else process_blender(path, target, options)
+        details.pop("timings", None)
+        record.update(details)
+    except Exception as exc:  # one file's failure is reported and the run goes on
+        record.update(status="failed", error=f"{type(exc).__name__}: {exc}".strip())
+        record["traceback"] = traceback.format_exc(limit=6)
+    record["seconds"] = round(time.perf_counter() - started, 4)
+    return record
+
+
+# --- the run -------------------------------------------------------------------------------------
+
+
+class Progress:
+    def __init__(self, total: int, quiet: bool):
+        self.total, self.quiet, self.done, self.started = total, quiet, 0, time.perf_counter()
+        self.counts = {"ok": 0, "failed": 0, "skipped": 0}
+
+    def update(self, record: dict) -> None:
+        self.done += 1
+        self.counts[record["status"]] += 1
+        if self.quiet:
+            return
+        elapsed = time.perf_counter() - self.started
+        left = elapsed / self.done * (self.total - self.done)
+        message = f" ({record['error']})" if record["error"] else ""
+        print(
+            f"[{self.done}/{self.total}] {record['status']:7s} {record['path']} {record['seconds']:.2f} s{message} | "
+            f"ok {self.counts['ok']}, failed {self.counts['failed']}, skipped {self.counts['skipped']}, "
+            f"about {left:.0f} s left",
+            file=sys.stderr,
+            flush=True,
+        )
+
+
+def _worker_command(options: Options) -> list[str]:
+    """A worker of the same form as this run: ``blender -b ... --python batch.py`` or ``python -m``."""
+    try:
+        import bpy
+
+        binary = bpy.app.binary_path
+    except ImportError:
+        binary = ""
+    payload = json.dumps(asdict(options))
+    if binary:
+        script = str(Path(__file__).resolve())
+        return [binary, "-b", "--factory-startup", "--python-exit-code", "1", "--python", script, "--",
+                "--worker", "-o", "-", payload]  # fmt: skip
+    return [sys.executable, "-m", "eld_blender.batch", "--worker", "-o", "-", payload]
+
+
+def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, skip: bool, progress) -> list[dict]:
+    """Files handed to ``jobs`` worker processes one at a time; a dead worker's file fails, a new one starts."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    command = _worker_command(options)
+    pending = list(enumerate(tasks))
+    results: dict[int, dict] = {}
+    selector = selectors.DefaultSelector()
+
+    def start():
+        proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        state = {"proc": proc, "task": None, "buffer": b""}
+        selector.register(proc.stdout.fileno(), selectors.EVENT_READ, state)
+        feed(state)
+
+    def feed(state):
+        if pending:
+            index, (path, target) = pending.pop(0)
+            state["task"] = index
+            task = json.dumps({"path": str(path), "target": str(target), "skip": skip}) + "\n"
+            state["proc"].stdin.write(task.encode())
+            state["proc"].stdin.flush()
+        else:
+            state["task"] = None
+            state["proc"].stdin.close()
+
+    def finished(state, record):
+        results[state["task"]] = record
+        progress.update(record)
+
+    for _ in range(min(jobs, len(tasks))):
+        start()
+    while selector.get_map():
+        for key, _ in selector.select():
+            state = key.data
+            chunk = os.read(key.fd, 65536)  # raw reads: a buffered readline would hide lines from select()
+            if chunk:
+                state["buffer"] += chunk
+                *lines, state["buffer"] = state["buffer"].split(b"\n")
+                for line in lines:  # Blender's own messages go to stdout too: only record lines count
+                    text = line.decode(errors="replace")
+                    if text.startswith(RECORD_PREFIX):
+                        finished(state, json.loads(text[len(RECORD_PREFIX) :]))
+                        feed(state)
+                continue
+            selector.unregister(key.fd)  # the worker ended
+            code = state["proc"].wait()
+            if state["task"] is not None:  # it died on a file
+                path, _target = tasks[state["task"]]
+                finished(state, {"path": str(path), "output": None, "status": "failed", "seconds": 0.0,
+                                 "error": f"the worker process crashed on this file (exit code {code})"})  # fmt: skip
+                if pending:
+                    start()
+    return [results[i] for i in range(len(tasks))]
+
+
+def worker(options: Options) -> int:
+    """Read tasks (JSON lines) from stdin, write one record line per task to stdout."""
+    try:
+        for line in sys.stdin:
+            task = json.loads(line)
+            record = process_file(Path(task["path"]), Path(task["target"]), options, task["skip"])
+            sys.stdout.write(RECORD_PREFIX + json.dumps(record) + "\n")
+            sys.stdout.flush()
+    finally:
+        _unregister()
+    return 0
+
+
+def totals(records: list[dict]) -> dict:
+    out = {"files": len(records)}
+    for status in ("ok", "failed", "skipped"):
+        out[status] = sum(r["status"] == status for r in records)
+    done = [r for r in records if r["status"] == "ok"]
+    out["frames"] = int(sum(r.get("frames", 0) for r in done))
+    for key in ("gaps_filled", "spikes_filled", "gaps_found", "spikes_found"):
+        if any(key in r for r in done):
+            out[key] = int(sum(r.get(key, 0) for r in done))
+    if any("mean_correction_cm" in r for r in done):
+        weights = [r["frames"] for r in done]
+        out["mean_correction_cm"] = float(np.average([r["mean_correction_cm"] for r in done], weights=weights))
+        out["max_correction_cm"] = float(max(r["max_correction_cm"] for r in done))
+    out["seconds"] = round(sum(r["seconds"] for r in records), 3)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    custom_model = args.model if args.model not in ("eld", "eld_paper") else ""
+    if args.worker:
+        return worker(Options(**json.loads(args.inputs[0])))
+    if args.jobs < 1:
+        parser().error("--jobs must be at least 1")
+    if not 0.0 <= args.strength <= 1.0:
+        parser().error("--strength must be between 0 and 1")
+    options = Options(
+        model="CUSTOM" if custom_model else args.model,
+        custom_model_path=os.path.abspath(custom_model) if custom_model else "",
+        strength=args.strength,
+        frame_range=args.frame_range,
+        fill_gaps=args.fill_gaps,
+        enforce_bone_lengths=args.enforce_bone_lengths,
+        joint_map=args.joint_map,
+        dry_run=args.dry_run,
+        plots=args.plots,
+        threads=max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else 0,
+    )
+    try:
+        options.custom_range()
+    except ValueError:
+        parser().error(f"--frame-range must be ACTION or START-END, not {args.frame_range!r}")
+    tasks = [(path, Path(args.output) / relative) for path, relative in find_inputs(args.inputs, args.recursive)]
+    if not tasks:
+        parser().error("no .bvh, .fbx or .blend files found in the inputs")
+    out_root = Path(args.output).resolve()
+    for path, _ in tasks:  # inputs are never written: refuse an output folder that would overwrite one
+        if path.exists() and path.resolve().parent == out_root:
+            parser().error(f"the output folder holds the input {path}; choose another -o")
+    progress = Progress(len(tasks), args.quiet)
+    if args.jobs == 1:
+        records = []
+        try:
+            for path, target in tasks:
+                records.append(process_file(path, target, options, args.skip_existing))
+                progress.update(records[-1])
+        finally:
+            _unregister()
+    else:
+        records = _run_workers(tasks, options, args.jobs, args.skip_existing, progress)
+    report = {"files": records, "totals": totals(records), "options": asdict(options)}
+    if args.report:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(report, indent=1))
+    if not args.quiet:
+        t = report["totals"]
+        summary = f"done: {t['ok']} ok, {t['failed']} failed, {t['skipped']} skipped, {t['frames']} frames"
+        print(summary, file=sys.stderr)
+    return 1 if report["totals"]["failed"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,192 @@
+"""Batch cleanup of a folder of real takes (BVH, FBX, .blend) plus faulty files, both ways of running it."""
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+from eld_blender.core.bvh import read_bvh
+from model_export.evaluate import motion_model_positions
+
+from .takes import REPO, import_bvh, keys_snapshot
+
+GOOD = {"02_01.bvh", "takes/05_06.bvh", "takes/02_01.fbx", "scenes/02_01.blend"}
+BAD = {"broken.bvh": "BVHError", "takes/no_armature.fbx": "no armature"}
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory, cmu_dir):
+    """A small mocap library: real takes as BVH, FBX and .blend, a truncated BVH, an FBX without an armature."""
+    root = tmp_path_factory.mktemp("library")
+    (root / "takes").mkdir()
+    (root / "scenes").mkdir()
+    shutil.copy(cmu_dir / "02_01.bvh", root / "02_01.bvh")
+    import gzip
+
+    with gzip.open(cmu_dir / "05_06.bvh.gz", "rb") as fin:
+        (root / "takes" / "05_06.bvh").write_bytes(fin.read())
+    text = (cmu_dir / "02_01.bvh").read_text()
+    (root / "broken.bvh").write_text(text[: len(text) // 3])  # truncated mid-motion
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    import_bvh(root / "02_01.bvh", root)
+    bpy.ops.export_scene.fbx(filepath=str(root / "takes" / "02_01.fbx"), bake_anim=True, add_leaf_bones=False)
+    bpy.ops.wm.save_as_mainfile(filepath=str(root / "scenes" / "02_01.blend"), copy=True)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_cube_add()
+    bpy.ops.export_scene.fbx(filepath=str(root / "takes" / "no_armature.fbx"))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return root
+
+
+def _env(tmp_path):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO)
+    env["BLENDER_USER_RESOURCES"] = str(tmp_path / "user")
+    return env
+
+
+def _run(args, tmp_path, extra_env=None):
+    env = _env(tmp_path)
+    env.update(extra_env or {})
+    return subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+
+
+def _module_form(inputs, out, *flags):
+    return [sys.executable, "-m", "eld_blender.batch", *map(str, inputs), "-o", str(out), *map(str, flags)]
+
+
+def _blender_form(inputs, out, *flags):
+    """``blender -b --python-exit-code 1 --python eld_blender/batch.py -- ...``: with a real binary when
+    one is installed, else the same argv simulated in the bpy module (runpy runs the script file)."""
+    argv = ["blender", "-b", "--python-exit-code", "1", "--python", "eld_blender/batch.py", "--",
+            *map(str, inputs), "-o", str(out), *map(str, flags)]  # fmt: skip
+    if shutil.which("blender"):
+        return [shutil.which("blender"), *argv[1:]]
+    code = f"import sys, runpy; sys.argv = {argv!r}; runpy.run_path('eld_blender/batch.py', run_name='__main__')"
+    return [sys.executable, "-c", code]
+
+
+def _check_report(report, out):
+    by_path = {str(Path(r["path"]).relative_to(report["_root"])): r for r in report["files"]}
+    assert set(by_path) == GOOD | set(BAD)
+    for name in GOOD:
+        record = by_path[name]
+        assert record["status"] == "ok", record
+        assert record["error"] is None and (out / name).is_file()
+        assert record["frames"] > 300 and record["joints_mapped"] == 22
+        assert 0.05 < record["mean_correction_cm"] < 5.0 and record["seconds"] > 0
+        for key in ("armatures", "fps", "gaps_filled", "spikes_filled", "max_correction_cm",
+                    "bone_length_error_before_cm", "bone_length_error_after_cm"):  # fmt: skip
+            assert key in record, key
+    for name, message in BAD.items():
+        record = by_path[name]
+        assert record["status"] == "failed" and message in record["error"], record
+        assert not (out / name).exists()
+    totals = report["totals"]
+    assert totals["files"] == 6 and totals["ok"] == 4 and totals["failed"] == 2
+    assert not list(out.rglob("*.partial-*"))  # nothing half-written left behind
+
+
+@pytest.mark.parametrize("form", ["module", "blender"])
+def test_batch_cleans_a_library_both_ways_and_never_touches_the_inputs(library, tmp_path, form):
+    before = _digest(library)
+    out = tmp_path / "out"
+    build = _module_form if form == "module" else _blender_form
+    run = _run(build([library], out, "--recursive", "--report", tmp_path / "report.json"), tmp_path)
+    assert run.returncode == 1, run.stderr[-3000:]  # two files failed
+    report = json.loads((tmp_path / "report.json").read_text())
+    report["_root"] = str(library)
+    _check_report(report, out)
+    assert _digest(library) == before  # inputs byte for byte unchanged
+    assert "[6/6]" in run.stderr and "left" in run.stderr  # progress per file, with time left
+    # The BVH output is the same take, cleaned: same hierarchy and frames, joints moved by ~0.5 cm
+    original, cleaned = read_bvh(library / "02_01.bvh"), read_bvh(out / "02_01.bvh")
+    assert cleaned.skeleton.joint_names == original.skeleton.joint_names and cleaned.n_frames == original.n_frames
+    moved = np.linalg.norm(motion_model_positions(cleaned) - motion_model_positions(original), axis=-1)
+    assert 0.1 < moved.mean() < 3.0
+
+
+def test_the_bvh_batch_output_matches_the_operator_in_blender(library, tmp_path, blender):
+    out = tmp_path / "out"
+    run = _run(_module_form([library / "02_01.bvh"], out, "--quiet"), tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    obj = import_bvh(library / "02_01.bvh", tmp_path)
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
+    from .takes import model_positions_in_blender
+
+    in_blender = model_positions_in_blender(obj, np.arange(1, 345))
+    from_batch = motion_model_positions(read_bvh(out / "02_01.bvh"))
+    assert np.abs(in_blender - from_batch).max() < 1e-3  # cm: the same core path
+
+
+def test_jobs_two_skip_existing_dry_run_and_a_crashing_worker(library, tmp_path):
+    out = tmp_path / "out"
+    flags = ["--recursive", "--jobs", "2", "--report", tmp_path / "r.json"]
+    run = _run(_module_form([library], out, *flags), tmp_path, {"ELD_BATCH_CRASH_ON": "05_06.bvh"})
+    assert run.returncode == 1
+    report = json.loads((tmp_path / "r.json").read_text())
+    statuses = {Path(r["path"]).name: (r["status"], r["error"]) for r in report["files"]}
+    assert statuses["05_06.bvh"][0] == "failed" and "crashed" in statuses["05_06.bvh"][1]
+    assert statuses["02_01.bvh"][0] == statuses["02_01.fbx"][0] == statuses["02_01.blend"][0] == "ok"
+    again = _run(_module_form([library], out, *flags, "--skip-existing"), tmp_path)
+    report = json.loads((tmp_path / "r.json").read_text())
+    statuses = {Path(r["path"]).name: r["status"] for r in report["files"]}
+    assert statuses["05_06.bvh"] == "ok"  # resumed: only the missing output is made
+    assert [statuses[n] for n in ("02_01.bvh", "02_01.fbx", "02_01.blend")] == ["skipped"] * 3
+    assert again.returncode == 1  # the two faulty files still fail
+
+    dry = tmp_path / "dry"
+    run = _run(_module_form([library / "02_01.bvh", library / "takes"], dry, "--dry-run", "--report",
+                            tmp_path / "d.json"), tmp_path)  # fmt: skip
+    report = json.loads((tmp_path / "d.json").read_text())
+    assert not dry.exists() or not any(dry.rglob("*"))  # nothing written
+    record = next(r for r in report["files"] if r["path"].endswith("02_01.bvh"))
+    assert record["status"] == "ok" and set(record["joints"]) == set(__import__("eld_blender.core.jointset",
+           fromlist=["MODEL_JOINTS"]).MODEL_JOINTS)  # fmt: skip
+    assert all(0.0 <= j["jitter_cm"] < 1.0 for j in record["joints"].values())
+    assert run.returncode == 1  # no_armature.fbx
+
+
+def test_bad_usage_exits_with_2(tmp_path):
+    assert _run(_module_form([tmp_path / "empty_folder_absent"], tmp_path / "o"), tmp_path).returncode != 0
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert _run(_module_form([empty], tmp_path / "o"), tmp_path).returncode == 2  # no motion files
+    run = _run([sys.executable, "-m", "eld_blender.batch", str(empty)], tmp_path)  # no -o
+    assert run.returncode == 2 and "-o" in run.stderr
+    run = _run(_module_form([empty], tmp_path / "o", "--strength", "3"), tmp_path)
+    assert run.returncode == 2
+
+
+def test_an_unreadable_path_is_reported_and_the_run_goes_on(library, tmp_path):
+    run = _run(_module_form([tmp_path / "absent.bvh", library / "02_01.bvh"], tmp_path / "o", "--report",
+                            tmp_path / "r.json"), tmp_path)  # fmt: skip
+    assert run.returncode == 1
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert [r["status"] for r in report["files"]] == ["failed", "ok"]
+    assert "no such file" in report["files"][0]["error"]
+
+
+def test_original_action_is_kept_in_a_cleaned_blend(library, tmp_path, blender):
+    out = tmp_path / "out"
+    assert _run(_module_form([library / "scenes" / "02_01.blend"], out, "--quiet"), tmp_path).returncode == 0
+    bpy.ops.wm.open_mainfile(filepath=str(out / "02_01.blend"))
+    from .conftest import enable_addon
+
+    enable_addon()
+    obj = bpy.data.objects["02_01"]
+    assert obj.eld_original_action is not None and obj.eld_original_action.use_fake_user
+    assert keys_snapshot(obj)  # the cleaned action is there and has keys
