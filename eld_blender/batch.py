@@ -370,8 +370,19 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    # One worker per core: numpy's BLAS and onnxruntime each keep to their share, no oversubscription.
+    threads = str(max(1, (os.cpu_count() or 1) // jobs))
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[name] = threads
     command = _worker_command(options)
-    pending = list(enumerate(tasks))
+
+    def size(task) -> int:
+        try:
+            return task[1][0].stat().st_size
+        except OSError:
+            return 0
+
+    pending = sorted(enumerate(tasks), key=size, reverse=True)  # longest first: the workers end together
     results: dict[int, dict] = {}
     selector = selectors.DefaultSelector()
 

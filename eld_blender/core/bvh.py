@@ -119,10 +119,13 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
     except (IndexError, ValueError) as exc:
         raise BVHError(f"{source or 'BVH'}: bad Frames/Frame Time header") from exc
     n_channels = len(channel_names)
-    try:
-        values = np.array(" ".join(lines[2:]).split(), dtype=np.float64)
-    except ValueError as exc:
-        raise BVHError(f"{source or 'BVH'}: non-numeric value in MOTION") from exc
+    body = " ".join(lines[2:])
+    values = np.fromstring(body, dtype=np.float64, sep=" ")  # C speed; stops at anything non-numeric
+    if values.size != n_frames * n_channels:  # find out why, the slow way, for a precise message
+        try:
+            values = np.array(body.split(), dtype=np.float64)
+        except ValueError as exc:
+            raise BVHError(f"{source or 'BVH'}: non-numeric value in MOTION") from exc
     if values.size != n_frames * n_channels:
         raise BVHError(
             f"{source or 'BVH'}: MOTION holds {values.size} values, expected {n_frames} frames x {n_channels} channels"
@@ -189,8 +192,8 @@ def format_bvh(motion: Motion, precision: int = 6) -> str:
     for root in children.get(-1, []):
         emit(root, 0)
     lines += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {motion.frame_time_s:.8f}"]
-    rows = np.char.mod(f"%.{precision}f", motion.channels)
-    lines += [" ".join(row) for row in rows]
+    row_format = " ".join([f"%.{precision}f"] * motion.channels.shape[1])
+    lines += [row_format % tuple(row) for row in motion.channels.tolist()]
     return "\n".join(lines) + "\n"
 
 
