@@ -6,9 +6,9 @@ The UI modules are imported in ``register()``, not here, so that ``eld_blender.c
 
 
 def _modules():
-    from . import ops, prefs, props, ui
+    from . import ops, overlay, prefs, props, ui
 
-    return (prefs, props, ops, ui)
+    return (prefs, props, ops, ui, overlay)
 
 
 def register() -> None:

@@ -247,13 +247,14 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
     armatures = _blender_armatures(bpy)
     if not armatures:
         raise ValueError("no armature with an action in this file")
-    records = []
+    records, results = [], []
     for obj in armatures:
         bpy.context.view_layer.objects.active = obj
         if options.dry_run:
             records.append(analyse_armature(obj, **options.denoise_keywords()))
         else:
-            records.append(denoise_armature(obj, keep_original=suffix == ".blend", **options.denoise_keywords()))
+            keep = suffix == ".blend"
+            records.append(denoise_armature(obj, keep_original=keep, results=results, **options.denoise_keywords()))
     if not options.dry_run:
         partial = _partial(target)
         try:
@@ -264,6 +265,11 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
             _publish(partial, target)
         finally:
             partial.unlink(missing_ok=True)
+        if options.plots:  # the first armature's joints, Y up as the model sees them
+            from .core.cleanup import Z_UP_TO_Y_UP
+
+            first = results[0]
+            _plot(target, first.original_positions @ Z_UP_TO_Y_UP.T, first.cleaned_positions @ Z_UP_TO_Y_UP.T)
     return _merge(records, [o.name for o in armatures])
 
 

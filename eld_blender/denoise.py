@@ -85,8 +85,10 @@ def denoise_armature(
     force_evaluated: bool = False,
     report: Callable[[set, str], None] | None = None,
     progress: Callable[[str, float], None] | None = None,
+    results: list | None = None,
 ) -> dict:
-    """Denoise ``obj``'s action over the frame range; returns the summary (also stored on the object)."""
+    """Denoise ``obj``'s action over the frame range; returns the summary (also stored on the object).
+    With ``results`` (a list), the :class:`~.core.cleanup.CleanupResult` is appended to it."""
     started = time.perf_counter()
     report = report or (lambda kind, message: print(f"{next(iter(kind))}: {message}"))
     progress = progress or (lambda stage, fraction: None)
@@ -148,6 +150,8 @@ def denoise_armature(
             first_frame=first,
         )
         clock[0] = time.perf_counter()
+        if results is not None:
+            results.append(result)
         for name, seconds in result.summary.pop("seconds").items():
             timings[name] = seconds
         summary = dict(result.summary)

@@ -137,5 +137,89 @@ def last_summary(obj) -> dict | None:
         return None
 
 
-classes = (ANIM_OT_eld_denoise, ANIM_OT_eld_joint_map_from_preset)
+def _original_poll(cls, context) -> bool:
+    obj = context.active_object
+    if obj is None or obj.type != "ARMATURE" or getattr(obj, "eld_original_action", None) is None:
+        cls.poll_message_set("The active armature has no kept original (denoise it with Keep Original on)")
+        return False
+    if obj.animation_data is None or obj.animation_data.action is None:
+        cls.poll_message_set("The active armature has no action")
+        return False
+    return True
+
+
+class ANIM_OT_eld_revert(bpy.types.Operator):
+    """Put the kept original action back in place of the cleaned one"""
+
+    bl_idname = "anim.eld_revert"
+    bl_label = "Revert to Original"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _original_poll(cls, context)
+
+    def execute(self, context):
+        from .compare import revert_to_original
+
+        name = revert_to_original(context.active_object)
+        self.report({"INFO"}, f"reverted to the original of {name}")
+        return {"FINISHED"}
+
+
+class ANIM_OT_eld_accept(bpy.types.Operator):
+    """Keep the cleaned action and delete the kept original"""
+
+    bl_idname = "anim.eld_accept"
+    bl_label = "Accept"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return _original_poll(cls, context)
+
+    def execute(self, context):
+        from .compare import accept_cleaned
+
+        accept_cleaned(context.active_object)
+        self.report({"INFO"}, "kept the cleaned action; the original copy is deleted")
+        return {"FINISHED"}
+
+
+class ANIM_OT_eld_select_bone(bpy.types.Operator):
+    """Select this bone and frame its curves in the Graph Editor"""
+
+    bl_idname = "anim.eld_select_bone"
+    bl_label = "Select Bone"
+    bl_options = {"REGISTER", "UNDO"}
+
+    bone: bpy.props.StringProperty(name="Bone")
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or obj.type != "ARMATURE":
+            cls.poll_message_set("Select an armature")
+            return False
+        return True
+
+    def execute(self, context):
+        from .compare import frame_bone_curves
+
+        obj = context.active_object
+        if self.bone not in obj.pose.bones:
+            self.report({"ERROR"}, f"{obj.name!r} has no bone {self.bone!r}")
+            return {"CANCELLED"}
+        framed = frame_bone_curves(context, obj, self.bone)
+        self.report({"INFO"}, f"selected {self.bone}; framed in {framed} Graph Editor(s)")
+        return {"FINISHED"}
+
+
+classes = (
+    ANIM_OT_eld_denoise,
+    ANIM_OT_eld_joint_map_from_preset,
+    ANIM_OT_eld_revert,
+    ANIM_OT_eld_accept,
+    ANIM_OT_eld_select_bone,
+)
 register, unregister = bpy.utils.register_classes_factory(classes)

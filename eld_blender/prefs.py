@@ -20,10 +20,37 @@ class EldPreferences(bpy.types.AddonPreferences):
         default="",
     )
 
+    ghost_color: bpy.props.FloatVectorProperty(
+        name="Original Curve Colour",
+        description="Colour of the original curves drawn behind the cleaned ones",
+        subtype="COLOR",
+        size=3,
+        min=0.0,
+        max=1.0,
+        default=(1.0, 0.55, 0.1),
+    )
+    ghost_opacity: bpy.props.FloatProperty(
+        name="Original Curve Opacity", min=0.0, max=1.0, default=0.45, subtype="FACTOR"
+    )
+    ghost_width: bpy.props.FloatProperty(name="Original Curve Width", min=0.5, max=6.0, default=2.0)
+    cleaned_color: bpy.props.FloatVectorProperty(
+        name="Cleaned Curve Colour (pictures)",
+        description="Colour of the cleaned curves in the batch's before/after pictures",
+        subtype="COLOR",
+        size=3,
+        min=0.0,
+        max=1.0,
+        default=(0.1, 0.35, 0.9),
+    )
+
     def draw(self, context):
         layout = self.layout
         layout.prop(self, "onnx_threads")
         layout.prop(self, "custom_model_path")
+        box = layout.box()
+        box.label(text="Compare with original")
+        for name in ("ghost_color", "ghost_opacity", "ghost_width", "cleaned_color"):
+            box.prop(self, name)
 
 
 classes = (EldPreferences,)

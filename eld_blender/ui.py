@@ -88,6 +88,27 @@ def draw_denoise_panel(layout, context) -> None:
         )
 
 
+def draw_compare_panel(layout, context, most_changed: int = 5) -> None:
+    """Compare with the original: the toggle, the most changed bones, revert and accept."""
+    obj = context.active_object
+    if obj is None or obj.type != "ARMATURE" or getattr(obj, "eld_original_action", None) is None:
+        layout.label(text="No kept original: denoise with Keep Original on", icon="INFO")
+        return
+    layout.prop(context.scene.eld_settings, "show_compare")
+    layout.label(text=f"Original: {obj.eld_original_action.name}", icon="ACTION")
+    summary = last_summary(obj)
+    if summary and summary.get("bones"):
+        col = layout.column(align=True)
+        col.label(text="Most changed (RMS / max cm, frame)")
+        for bone in summary["bones"][:most_changed]:
+            row = col.row(align=True)
+            label = f"{bone['bone']}: {bone['rms_cm']:.2f} / {bone['max_cm']:.2f} @ {bone['max_frame']}"
+            row.operator("anim.eld_select_bone", text=label, icon="BONE_DATA").bone = bone["bone"]
+    row = layout.row(align=True)
+    row.operator("anim.eld_revert", icon="LOOP_BACK")
+    row.operator("anim.eld_accept", icon="CHECKMARK")
+
+
 class VIEW3D_PT_eld_denoise(bpy.types.Panel):
     bl_label = "Denoise selected action"
     bl_space_type = "VIEW_3D"
@@ -108,5 +129,26 @@ class GRAPH_PT_eld_denoise(bpy.types.Panel):
         draw_denoise_panel(self.layout, context)
 
 
-classes = (VIEW3D_PT_eld_denoise, GRAPH_PT_eld_denoise)
+class GRAPH_PT_eld_compare(bpy.types.Panel):
+    bl_label = "Compare with original"
+    bl_space_type = "GRAPH_EDITOR"
+    bl_region_type = "UI"
+    bl_category = "Mocap"
+
+    def draw(self, context):
+        draw_compare_panel(self.layout, context)
+
+
+class VIEW3D_PT_eld_compare(bpy.types.Panel):
+    bl_label = "Compare with original"
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Mocap"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        draw_compare_panel(self.layout, context)
+
+
+classes = (VIEW3D_PT_eld_denoise, GRAPH_PT_eld_denoise, GRAPH_PT_eld_compare, VIEW3D_PT_eld_compare)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -82,6 +82,25 @@ def rest_lengths_for(
     return rest_bone_lengths(rest)
 
 
+def _most_changed(change_cm: npt.NDArray, joint_map: ResolvedJointMap, bone_names, first_frame: int) -> list:
+    """Per mapped joint's bone: RMS and max change of its position (cm), the frame of the max; most
+    changed first."""
+    out = []
+    for column, m in enumerate(np.flatnonzero(joint_map.mapped)):
+        values = change_cm[:, column]
+        worst = int(np.argmax(values)) if len(values) else 0
+        bone = bone_names[joint_map.bone_index[m]]
+        out.append({
+            "joint": MODEL_JOINTS[m],
+            "bone": bone,
+            "end": "tail" if joint_map.use_tail[m] else "head",
+            "rms_cm": float(np.sqrt(np.mean(values**2))) if len(values) else 0.0,
+            "max_cm": float(values[worst]) if len(values) else 0.0,
+            "max_frame": int(first_frame + worst),
+        })  # fmt: skip
+    return sorted(out, key=lambda b: -b["rms_cm"])
+
+
 def _bone_length_error(positions: npt.NDArray, rest_lengths: npt.NDArray) -> float:
     """Mean |bone length - rest length| over the mapped bones and frames, world units."""
     errors = []
@@ -189,6 +208,7 @@ def clean_take(
         "bone_length_error_before_cm": _bone_length_error(world, rest_lengths) * cm_per_unit,
         "bone_length_error_after_cm": _bone_length_error(result_world, rest_lengths) * cm_per_unit,
         "cm_per_unit": float(cm_per_unit),
+        "bones": _most_changed(change * cm_per_unit, joint_map, skeleton.joint_names, first_frame),
     }
     stage("measure")
     summary["seconds"] = timings

@@ -190,3 +190,20 @@ def test_original_action_is_kept_in_a_cleaned_blend(library, tmp_path, blender):
     obj = bpy.data.objects["02_01"]
     assert obj.eld_original_action is not None and obj.eld_original_action.use_fake_user
     assert keys_snapshot(obj)  # the cleaned action is there and has keys
+
+
+def test_plots_draw_a_before_after_picture_per_file_with_the_overlay_code(library, tmp_path):
+    out = tmp_path / "out"
+    inputs = [library / "02_01.bvh", library / "takes" / "02_01.fbx"]
+    run = _run(_module_form(inputs, out, "--plots", "--quiet"), tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    for picture in (out / "02_01.bvh.png", out / "02_01.fbx.png"):
+        assert picture.stat().st_size > 5000, picture
+        image = bpy.data.images.load(str(picture))
+        width, height = image.size
+        pixels = np.array(image.pixels[:]).reshape(height, width, 4)
+        bpy.data.images.remove(image)
+        ghost = (pixels[..., 0] > 0.8) & (pixels[..., 2] < 0.5)  # the overlay's orange: before
+        cleaned = (pixels[..., 2] > 0.6) & (pixels[..., 0] < 0.4)  # blue: after
+        assert ghost.sum() > 2000 and cleaned.sum() > 2000
+        assert (width, height) == (1000, 540)  # three bands

@@ -1,0 +1,235 @@
+"""The comparison overlay: the original curves drawn as faded ghosts in the Graph Editor.
+
+The drawing is :func:`draw_curves`, a function of the curves (polylines in graph coordinates with
+a colour each), the view rectangle and the region size, so it draws the same into a Graph Editor
+region (through the draw handler), into an offscreen buffer (tests) and into the batch's pictures
+(:func:`render_png`). The draw handler holds no reference to Blender data: each redraw looks up the
+active armature, its action and the kept original (``Object.eld_original_action``) again, so undo,
+redo, file reload and add-on re-enabling never leave it pointing at freed data.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+import numpy.typing as npt
+
+from .blender_io import action_fcurves
+
+
+@dataclass(frozen=True)
+class Curve:
+    points: npt.NDArray[np.float64]  # (n, 2) graph coordinates: frame, value
+    color: tuple[float, float, float, float]
+    width: float = 1.5
+
+
+def graph_to_pixels(points: npt.NDArray, view: tuple[float, float, float, float], size: tuple[int, int]) -> npt.NDArray:
+    """(n, 2) graph coordinates -> region pixels, for view (xmin, ymin, xmax, ymax) and size (w, h)."""
+    xmin, ymin, xmax, ymax = view
+    width, height = size
+    out = np.empty((len(points), 2))
+    out[:, 0] = (points[:, 0] - xmin) / max(xmax - xmin, 1e-12) * width
+    out[:, 1] = (points[:, 1] - ymin) / max(ymax - ymin, 1e-12) * height
+    return out
+
+
+def _pixel_projection(size: tuple[int, int]):
+    from mathutils import Matrix
+
+    width, height = size
+    return Matrix(
+        ((2.0 / width, 0.0, 0.0, -1.0), (0.0, 2.0 / height, 0.0, -1.0), (0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+    )
+
+
+def draw_curves(curves: list[Curve], view: tuple[float, float, float, float], size: tuple[int, int]) -> None:
+    """Draw polylines in pixel space of a region (or offscreen buffer) of ``size`` showing ``view``."""
+    import gpu
+    from gpu_extras.batch import batch_for_shader
+
+    shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+    gpu.state.blend_set("ALPHA")
+    with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+        gpu.matrix.load_identity()
+        gpu.matrix.load_projection_matrix(_pixel_projection(size))
+        for curve in curves:
+            if len(curve.points) < 2:
+                continue
+            pixels = graph_to_pixels(curve.points, view, size)
+            coords = np.zeros((len(pixels), 3), dtype=np.float32)
+            coords[:, :2] = pixels
+            batch = batch_for_shader(shader, "LINE_STRIP", {"pos": coords})
+            shader.uniform_float("viewportSize", (float(size[0]), float(size[1])))
+            shader.uniform_float("lineWidth", curve.width)
+            shader.uniform_float("color", curve.color)
+            batch.draw(shader)
+    gpu.state.blend_set("NONE")
+
+
+# --- ghost curves for the Graph Editor -----------------------------------------------------------
+
+
+def _keys(fc) -> npt.NDArray[np.float64]:
+    n = len(fc.keyframe_points)
+    co = np.empty(2 * n, dtype=np.float32)
+    fc.keyframe_points.foreach_get("co", co)
+    return co.reshape(n, 2).astype(np.float64)
+
+
+def _display_scale(fc, scene) -> float:
+    """The Graph Editor shows rotations in degrees when the scene's rotation unit is degrees."""
+    rotation = "rotation_euler" in fc.data_path or fc.data_path.endswith("rotation_axis_angle")
+    degrees = scene.unit_settings.system_rotation == "DEGREES"
+    if fc.data_path.endswith("rotation_axis_angle") and fc.array_index != 0:
+        rotation = False  # the axis is not an angle
+    return 180.0 / math.pi if rotation and degrees else 1.0
+
+
+def visible_fcurves(obj, space=None) -> list:
+    """The cleaned action's F-curves the Graph Editor shows: not hidden, and for selected bones when
+    it shows only selected ones."""
+    from .denoise import selected_bone_names
+
+    curves = [fc for fc in action_fcurves(obj) or [] if not fc.hide]
+    dopesheet = getattr(space, "dopesheet", None)
+    if dopesheet is not None and dopesheet.show_only_selected:
+        chosen = selected_bone_names(obj)
+        curves = [
+            fc for fc in curves if not fc.data_path.startswith("pose.bones") or fc.data_path.split('"')[1] in chosen
+        ]
+    return curves
+
+
+def ghost_curves(obj, frames: tuple[float, float], color, width: float = 1.5, space=None, scene=None) -> list[Curve]:
+    """The kept original's curves matching the visible cleaned ones, over ``frames`` (first, last)."""
+    original = getattr(obj, "eld_original_action", None)
+    if original is None:
+        return []
+    scene = scene or bpy.context.scene
+    by_path = {(fc.data_path, fc.array_index): fc for fc in action_fcurves(obj, original) or []}
+    out = []
+    for fc in visible_fcurves(obj, space):
+        ghost = by_path.get((fc.data_path, fc.array_index))
+        if ghost is None:
+            continue
+        keys = _keys(ghost)
+        inside = (keys[:, 0] >= frames[0] - 1) & (keys[:, 0] <= frames[1] + 1)
+        points = keys[inside]
+        points[:, 1] *= _display_scale(fc, scene)
+        out.append(Curve(points, tuple(color), width))
+    return out
+
+
+def _preferences():
+    addon = bpy.context.preferences.addons.get(__package__)
+    return addon.preferences if addon else None
+
+
+def draw_handler() -> None:
+    """The Graph Editor's draw callback: ghosts of the original behind the cleaned curves."""
+    context = bpy.context
+    settings = getattr(context.scene, "eld_settings", None)
+    obj = context.active_object
+    region = context.region
+    if settings is None or not settings.show_compare or region is None:
+        return
+    if obj is None or obj.type != "ARMATURE" or getattr(obj, "eld_original_action", None) is None:
+        return
+    prefs = _preferences()
+    color = tuple(prefs.ghost_color[:3]) + (prefs.ghost_opacity,) if prefs else (0.6, 0.6, 0.6, 0.35)
+    xmin, ymin = region.view2d.region_to_view(0, 0)
+    xmax, ymax = region.view2d.region_to_view(region.width, region.height)
+    curves = ghost_curves(obj, (xmin, xmax), color, prefs.ghost_width if prefs else 1.5, context.space_data)
+    draw_curves(curves, (xmin, ymin, xmax, ymax), (region.width, region.height))
+
+
+# --- pictures for the batch ----------------------------------------------------------------------
+
+_gpu_ready = False
+
+
+def ensure_gpu() -> None:
+    """Headless Blender has no GPU context until a render engine has started it once."""
+    global _gpu_ready
+    if _gpu_ready or not bpy.app.background:
+        return
+    import gpu
+
+    try:
+        gpu.types.GPUOffScreen(4, 4).free()
+    except Exception:  # "GPU functions for drawing are not available in background mode"
+        scene = bpy.data.scenes.new("eld_gpu_start")
+        try:
+            scene.render.engine = "BLENDER_WORKBENCH"
+            scene.render.resolution_x = scene.render.resolution_y = 4
+            camera = bpy.data.objects.new("eld_gpu_start", bpy.data.cameras.new("eld_gpu_start"))
+            scene.collection.objects.link(camera)
+            scene.camera = camera
+            with bpy.context.temp_override(scene=scene):
+                bpy.ops.render.render(scene=scene.name)
+        finally:
+            data = scene.camera.data if scene.camera else None
+            if scene.camera:
+                bpy.data.objects.remove(scene.camera)
+            if data:
+                bpy.data.cameras.remove(data)
+            bpy.data.scenes.remove(scene)
+    _gpu_ready = True
+
+
+def render_pixels(curves: list[Curve], view, size: tuple[int, int], background=(1.0, 1.0, 1.0, 1.0)) -> npt.NDArray:
+    """(h, w, 4) float RGBA of :func:`draw_curves` drawn offscreen."""
+    import gpu
+
+    ensure_gpu()
+    offscreen = gpu.types.GPUOffScreen(size[0], size[1])
+    try:
+        with offscreen.bind():
+            framebuffer = gpu.state.active_framebuffer_get()
+            framebuffer.clear(color=background)
+            # A render may leave depth test, culling or scissor on (it does on 4.2): a clean 2D state.
+            gpu.state.viewport_set(0, 0, size[0], size[1])
+            gpu.state.depth_test_set("NONE")
+            gpu.state.depth_mask_set(False)
+            gpu.state.face_culling_set("NONE")
+            gpu.state.scissor_test_set(False)
+            gpu.state.color_mask_set(True, True, True, True)
+            draw_curves(curves, view, size)
+            buffer = framebuffer.read_color(0, 0, size[0], size[1], 4, 0, "FLOAT")
+        buffer.dimensions = size[0] * size[1] * 4
+        return np.array(buffer, dtype=np.float32).reshape(size[1], size[0], 4)
+    finally:
+        offscreen.free()
+
+
+def save_png(pixels: npt.NDArray, path) -> None:
+    """(h, w, 4) float RGBA -> a PNG file, through a Blender image."""
+    height, width = pixels.shape[:2]
+    image = bpy.data.images.new("eld_picture", width, height, alpha=True)
+    try:
+        image.pixels.foreach_set(np.ascontiguousarray(pixels, dtype=np.float32).reshape(-1))
+        image.filepath_raw = str(path)
+        image.file_format = "PNG"
+        image.save()
+    finally:
+        bpy.data.images.remove(image)
+
+
+_handle = None
+
+
+def register() -> None:
+    global _handle
+    if _handle is None:
+        _handle = bpy.types.SpaceGraphEditor.draw_handler_add(draw_handler, (), "WINDOW", "POST_VIEW")
+
+
+def unregister() -> None:
+    global _handle
+    if _handle is not None:
+        bpy.types.SpaceGraphEditor.draw_handler_remove(_handle, "WINDOW")
+        _handle = None
