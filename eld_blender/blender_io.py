@@ -26,6 +26,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
+from .core.cleanup import CHUNK_FRAMES
 from .core.geometry import mode_to_rotations, rotations_to_mode
 from .core.jointset import MODEL_JOINTS, JointMap, ResolvedJointMap
 from .core.skeleton import Skeleton
@@ -51,6 +52,10 @@ _OBJECT_TRANSFORMS = {
     "delta_scale",
 }
 _INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
+#: Rotations, translations and channel values of a take are kept in float32 (keys are float32 in Blender anyway): a
+#: 100,000-frame take of 43 bones is then 155 MB instead of 310 MB; the maths runs in float64.
+ROTATION_DTYPE = np.float32
+_HAND_PLACED = (0, 3)  # handle types FREE and ALIGNED (AUTO 1, VECTOR 2, AUTO_CLAMPED 4 are placed by update())
 _ROTATION_PROPERTY = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 #: A curve is dense (mocap) when this share of its keys are one frame after the previous key: then
 #: the frames it skips are gaps (lost markers) to fill and key. Curves simplified by an exporter or
@@ -187,7 +192,7 @@ class Take:
 
     rig: Rig
     frames: npt.NDArray[np.int64]  # (frames,) scene frame numbers
-    rotations: npt.NDArray[np.float64]  # (frames, bones, 3, 3) local rotations (finite)
+    rotations: npt.NDArray[np.float32]  # (frames, bones, 3, 3) local rotations (finite)
     translations: npt.NDArray[np.float64]  # (frames, bones, 3) local translations (finite)
     rotation_values: list[npt.NDArray[np.float64]]  # per bone (frames, 3 or 4) in its rotation mode
     root_matrix: npt.NDArray[np.float64]  # (4, 4) object world matrix
@@ -396,8 +401,8 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
 
 def _read_fast(obj, rig: Rig, channels, frames):
     n_frames, n_bones = len(frames), len(rig.bone_names)
-    rotations = np.empty((n_frames, n_bones, 3, 3))
-    translations = np.zeros((n_frames, n_bones, 3))
+    rotations = np.empty((n_frames, n_bones, 3, 3), dtype=ROTATION_DTYPE)
+    translations = np.zeros((n_frames, n_bones, 3), dtype=ROTATION_DTYPE)
     nan_rows = {"location": np.zeros((n_frames, n_bones), bool), "rotation": np.zeros((n_frames, n_bones), bool)}
     values_per_bone = []
     first = frames[0]
@@ -417,11 +422,13 @@ def _read_fast(obj, rig: Rig, channels, frames):
             if prop == "location":
                 translations[:, k] = 0.0 if rig.connected[k] else values
             else:
-                values_per_bone.append(values)
+                values_per_bone.append(values.astype(ROTATION_DTYPE))
     for mode in set(rig.rotation_modes):  # one conversion per rotation mode, all its bones at once
         bones = [k for k, m in enumerate(rig.rotation_modes) if m == mode]
         stacked = np.stack([values_per_bone[k] for k in bones], axis=1)  # (frames, bones, 3 or 4)
-        rotations[:, bones] = mode_to_rotations(stacked, mode)
+        for start in range(0, n_frames, CHUNK_FRAMES):  # in blocks: the conversion's temporaries stay small
+            block = slice(start, start + CHUNK_FRAMES)
+            rotations[block, bones] = mode_to_rotations(stacked[block], mode)
     return rotations, translations, values_per_bone, nan_rows["rotation"], nan_rows["location"]
 
 
@@ -463,14 +470,15 @@ def _read_evaluated(obj, rig: Rig, frames):
             nearest = good[np.clip(np.searchsorted(good, np.arange(n_frames)), 0, len(good) - 1)]
             local[:, k] = local[nearest, k]
     u, _, vt = np.linalg.svd(local[..., :3, :3])
-    rotations = u @ vt  # scale, if any, is dropped: the model moves joints, it does not scale bones
-    translations = local[..., :3, 3]
+    rotations = (u @ vt).astype(ROTATION_DTYPE)  # scale, if any, is dropped: the model moves joints only
+    translations = local[..., :3, 3].astype(ROTATION_DTYPE)
     values_per_bone = []
     for k, mode in enumerate(rig.rotation_modes):
         width = 3 if props[mode] == "rotation_euler" else 4
         b = rig.order[k]
         values = raw[props[mode]][:, b * width : (b + 1) * width].astype(np.float64)
-        values_per_bone.append(_fill_nan_rows(values)[0] if np.isfinite(values).any() else values)
+        values = _fill_nan_rows(values)[0] if np.isfinite(values).any() else values
+        values_per_bone.append(values.astype(ROTATION_DTYPE))
     return rotations, translations, values_per_bone, nan_rows
 
 
@@ -513,20 +521,26 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense) -> _CurveWri
         return _CurveWrite(data_path, index, group, None, co.astype(np.float32), None, None, True)
     keys = _curve_keys(fc)
     n = len(keys)
-    left = np.empty(2 * n, dtype=np.float32)
-    right = np.empty(2 * n, dtype=np.float32)
-    fc.keyframe_points.foreach_get("handle_left", left)
-    fc.keyframe_points.foreach_get("handle_right", right)
-    left, right = left.reshape(n, 2).astype(np.float64), right.reshape(n, 2).astype(np.float64)
+    kinds = np.empty(2 * n, dtype=np.int32)
+    fc.keyframe_points.foreach_get("handle_left_type", kinds[:n])
+    fc.keyframe_points.foreach_get("handle_right_type", kinds[n:])
     interp = np.empty(n, dtype=np.int32)
     fc.keyframe_points.foreach_get("interpolation", interp)
     first, last = frames[0], frames[-1]
     inside = (keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6)
     new_y = keys[:, 1].copy()
     new_y[inside] = np.interp(keys[inside, 0], frames, values)
-    delta = new_y - keys[:, 1]
-    left[:, 1] += delta
-    right[:, 1] += delta
+    handles = None
+    if np.isin(kinds, _HAND_PLACED).any():  # free or aligned handles move with their key; update() places the rest
+        left = np.empty(2 * n, dtype=np.float32)
+        right = np.empty(2 * n, dtype=np.float32)
+        fc.keyframe_points.foreach_get("handle_left", left)
+        fc.keyframe_points.foreach_get("handle_right", right)
+        left, right = left.reshape(n, 2), right.reshape(n, 2)
+        delta = (new_y - keys[:, 1]).astype(np.float32)
+        left[:, 1] += delta
+        right[:, 1] += delta
+        handles = (left, right)
     co = keys.copy()
     co[:, 1] = new_y
     if dense:
@@ -537,11 +551,9 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense) -> _CurveWri
             add_co = np.stack([added.astype(np.float64), values[~have]], axis=-1)
             co = np.concatenate([co, add_co])
             interp = np.concatenate([interp, np.full(len(added), usual, dtype=np.int32)])
-            left = np.concatenate([left, add_co])
-            right = np.concatenate([right, add_co])
             order = np.argsort(co[:, 0], kind="stable")
             return _CurveWrite(data_path, index, group, fc, co[order].astype(np.float32), interp[order], None, True)
-    return _CurveWrite(data_path, index, group, fc, co.astype(np.float32), None, (left, right), False)
+    return _CurveWrite(data_path, index, group, fc, co.astype(np.float32), None, handles, False)
 
 
 def plan_write(
@@ -556,10 +568,19 @@ def plan_write(
     fcurves = action_fcurves(obj)
     channels, _ = _bone_channels(fcurves, take.rig.bone_names)
     plans = []
+    in_mode = {}
+    for mode in {take.rig.rotation_modes[k] for k in bones}:  # one conversion per rotation mode
+        group = [k for k in bones if take.rig.rotation_modes[k] == mode]
+        reference = np.stack([take.rotation_values[k] for k in group], axis=1)
+        converted = np.empty(reference.shape, dtype=np.float64)
+        for start in range(0, len(reference), CHUNK_FRAMES):  # in blocks: small temporaries
+            block = slice(start, start + CHUNK_FRAMES)
+            converted[block] = rotations_to_mode(rotations[block][:, group], mode, reference[block])
+        in_mode.update({k: converted[:, i] for i, k in enumerate(group)})
     for k in bones:
         name = take.rig.bone_names[k]
         mode = take.rig.rotation_modes[k]
-        props = [(rotation_property(mode), rotations_to_mode(rotations[:, k], mode, take.rotation_values[k]))]
+        props = [(rotation_property(mode), in_mode[k])]
         if k in write_location:
             props.append(("location", translations[:, k]))
         for prop, values in props:

@@ -65,12 +65,26 @@ def model_joint_positions(
     root_matrix: npt.NDArray | None = None,
 ) -> npt.NDArray[np.float64]:
     """(frames, 22, 3) world positions of the mapped model joints (Blender axes), NaN if unmapped."""
+    return _model_joints_and_pose(skeleton, rotations, translations, joint_map, root_matrix)[0]
+
+
+#: Takes up to this many frames keep their armature-space pose from the first pass for the solve
+#: (saves a second forward kinematics); longer ones recompute it per block, to bound memory.
+POSE_CACHE_FRAMES = 20_000
+
+
+def _model_joints_and_pose(skeleton, rotations, translations, joint_map, root_matrix, keep_pose: bool = False):
+    """World model joints (frames, 22, 3) and, with ``keep_pose``, the armature-space pose per block."""
     out = np.empty((len(rotations), len(joint_map.bone_index), 3))
+    top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
+    poses = []
     for start in range(0, len(rotations), CHUNK_FRAMES):
         block = slice(start, start + CHUNK_FRAMES)
-        heads, world_rot = forward_kinematics(skeleton, rotations[block], translations[block], root_matrix)
-        out[block] = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))
-    return out
+        heads, world_rot = forward_kinematics(skeleton, rotations[block], translations[block])
+        points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))
+        out[block] = points @ top[:3, :3].T + top[:3, 3]
+        poses.append((heads, world_rot) if keep_pose else None)
+    return out, poses
 
 
 def rest_lengths_for(
@@ -148,7 +162,8 @@ def clean_take(
             "the joint map must map the hips and at least one more joint; "
             f"missing: {', '.join(joint_map.missing) or 'none'}"
         )
-    world = model_joint_positions(skeleton, rotations, translations, joint_map, root_matrix)
+    keep_pose = n_frames <= POSE_CACHE_FRAMES
+    world, poses = _model_joints_and_pose(skeleton, rotations, translations, joint_map, root_matrix, keep_pose)
     rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
     positions = world @ Z_UP_TO_Y_UP.T
     unmapped = ~joint_map.mapped
@@ -186,11 +201,12 @@ def clean_take(
     new_trans = np.empty_like(translations)
     result_world = np.empty_like(world)
     top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
-    for start in range(0, n_frames, CHUNK_FRAMES):
+    for number, start in enumerate(range(0, n_frames, CHUNK_FRAMES)):
         block = slice(start, start + CHUNK_FRAMES)
         new_rot[block], new_trans[block], heads, world_rot = solve_pose(
-            skeleton, rotations[block], translations[block], targets[block], joint_map, top, return_pose=True
-        )
+            skeleton, rotations[block], translations[block], targets[block], joint_map, top, return_pose=True,
+            original_pose=poses[number],
+        )  # fmt: skip
         points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))  # armature space
         result_world[block] = points @ top[:3, :3].T + top[:3, 3]
     stage("solve")

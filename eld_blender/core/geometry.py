@@ -70,6 +70,7 @@ def solve_pose(
     joint_map: ResolvedJointMap,
     root_matrix: npt.NDArray | None = None,  # (4, 4) object matrix the positions are given in
     return_pose: bool = False,
+    original_pose: tuple[npt.NDArray, npt.NDArray] | None = None,  # forward_kinematics of the input, if known
 ):
     """Local rotations and translations that put the mapped bone points on ``target_positions``
     (with ``return_pose``, also the solved pose's joint positions and world rotations, armature space).
@@ -90,7 +91,7 @@ def solve_pose(
         inverse = np.linalg.inv(np.asarray(root_matrix, dtype=np.float64))
         targets = targets @ inverse[:3, :3].T + inverse[:3, 3]
 
-    orig_pos, orig_rot = forward_kinematics(skeleton, rotations, translations)
+    orig_pos, orig_rot = original_pose or forward_kinematics(skeleton, rotations, translations)
     orig_tails = tail_positions(skeleton, orig_pos, orig_rot)
 
     head_target_of: dict[int, list[int]] = {}

@@ -38,7 +38,7 @@ class PipelineSettings:
     """What a model expects of its input; stored in, and read back from, the model's metadata."""
 
     window: int = 120
-    hop: int = 60
+    hop: int = 80  # inference windows start every hop frames (see model_export/export.py)
     fps: float = 120.0
     coordinate_scale_cm: float = DEFAULT_COORDINATE_SCALE_CM
     fill: str = "zero"
