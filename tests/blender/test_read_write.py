@@ -106,3 +106,55 @@ def test_reading_changes_nothing(blender, cmu_dir, tmp_path):
     io = addon("blender_io")
     io.read_take(obj, 1, 344, force_evaluated=True)
     assert same_keys(before, keys_snapshot(obj)) and bpy.context.scene.frame_current == frame
+
+
+def test_constraints_and_nla_take_the_evaluated_path_and_still_match_blender(blender, cmu_dir, tmp_path):
+    obj = import_bvh(cmu_dir / "02_01.bvh", tmp_path)
+    io = addon("blender_io")
+    constraint = obj.pose.bones["lForeArm"].constraints.new("COPY_ROTATION")
+    constraint.target, constraint.subtarget, constraint.influence = obj, "rForeArm", 0.5
+    take = io.read_take(obj, 1, 344)
+    assert take.path == "evaluated" and "constraints on lForeArm" in take.reasons
+    sample = np.linspace(0, 343, 12).astype(int)
+    assert _against_blender(obj, take, sample) < 1e-4
+    obj.pose.bones["lForeArm"].constraints.remove(constraint)
+    track = obj.animation_data.nla_tracks.new()  # the same take, pushed under it on the NLA
+    track.strips.new("base", 1, obj.animation_data.action.copy())
+    take = io.read_take(obj, 1, 344)
+    assert take.path == "evaluated" and "NLA strips" in take.reasons
+    assert _against_blender(obj, take, sample) < 1e-4
+
+
+def test_writing_keeps_sparse_key_frames_and_their_interpolation(blender, cmu_dir, tmp_path):
+    obj = import_bvh(cmu_dir / "02_01.bvh", tmp_path)
+    for fc in addon("blender_io").action_fcurves(obj):  # hand-keyed look: every 6th frame, Bezier
+        for key in [k for k in fc.keyframe_points if int(round(k.co[0])) % 6 != 1][::-1]:
+            fc.keyframe_points.remove(key)
+        for key in fc.keyframe_points:
+            key.interpolation = "BEZIER"
+        fc.update()
+    before = keys_snapshot(obj)
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
+    after = keys_snapshot(obj)
+    assert before.keys() == after.keys()
+    for path in before:
+        frames_before, frames_after = before[path][0].reshape(-1, 2)[:, 0], after[path][0].reshape(-1, 2)[:, 0]
+        assert np.array_equal(frames_before, frames_after), path  # the same frames: none added
+        assert np.array_equal(before[path][3], after[path][3]), path  # the same interpolation
+    assert '"read_path": "evaluated"' in bpy.data.objects["02_01"].eld_last_summary
+    assert '"gaps_filled": 0' in bpy.data.objects["02_01"].eld_last_summary  # sparse is not missing
+
+
+def test_a_custom_frame_range_leaves_keys_outside_it_alone(blender, cmu_dir, tmp_path):
+    obj = import_bvh(cmu_dir / "02_01.bvh", tmp_path)
+    before = keys_snapshot(obj)
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT", frame_range="CUSTOM", frame_start=100, frame_end=220) == {
+        "FINISHED"
+    }
+    after = keys_snapshot(obj)
+    changed_frames = set()
+    for path in before:
+        co_before, co_after = before[path][0].reshape(-1, 2), after[path][0].reshape(-1, 2)
+        assert np.array_equal(co_before[:, 0], co_after[:, 0])
+        changed_frames |= set(co_before[co_before[:, 1] != co_after[:, 1], 0].astype(int))
+    assert changed_frames and min(changed_frames) >= 100 and max(changed_frames) <= 220
