@@ -200,10 +200,16 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
 
 
 def _blender_armatures(bpy) -> list:
-    return [
-        o for o in bpy.context.scene.objects
-        if o.type == "ARMATURE" and o.animation_data is not None and o.animation_data.action is not None
-    ]  # fmt: skip
+    """Animated armatures, one per action: an action shared by several armatures is cleaned once."""
+    seen, out = set(), []
+    for o in bpy.context.scene.objects:
+        if o.type == "ARMATURE" and o.animation_data is not None and o.animation_data.action is not None:
+            action = o.animation_data.action
+            key = (action.name, getattr(getattr(o.animation_data, "action_slot", None), "identifier", ""))
+            if key not in seen:
+                seen.add(key)
+                out.append(o)
+    return out
 
 
 _registered_here = False
@@ -403,11 +409,17 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
             index, (path, target) = pending.pop(0)
             state["task"] = index
             task = json.dumps({"path": str(path), "target": str(target), "skip": skip}) + "\n"
-            state["proc"].stdin.write(task.encode())
-            state["proc"].stdin.flush()
+            try:
+                state["proc"].stdin.write(task.encode())
+                state["proc"].stdin.flush()
+            except OSError:  # the worker died: its stdout ends next and the task is reported failed
+                pass
         else:
             state["task"] = None
-            state["proc"].stdin.close()
+            try:
+                state["proc"].stdin.close()
+            except OSError:
+                pass
 
     def finished(state, record):
         results[state["task"]] = record
@@ -424,8 +436,9 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
                 *lines, state["buffer"] = state["buffer"].split(b"\n")
                 for line in lines:  # Blender's own messages go to stdout too: only record lines count
                     text = line.decode(errors="replace")
-                    if text.startswith(RECORD_PREFIX):
-                        finished(state, json.loads(text[len(RECORD_PREFIX) :]))
+                    at = text.find(RECORD_PREFIX)  # Blender may have left a line unfinished before it
+                    if at >= 0:
+                        finished(state, json.loads(text[at + len(RECORD_PREFIX) :]))
                         feed(state)
                 continue
             selector.unregister(key.fd)  # the worker ended
@@ -497,10 +510,15 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [(path, Path(args.output) / relative) for path, relative in find_inputs(args.inputs, args.recursive)]
     if not tasks:
         parser().error("no .bvh, .fbx or .blend files found in the inputs")
-    out_root = Path(args.output).resolve()
-    for path, _ in tasks:  # inputs are never written: refuse an output folder that would overwrite one
-        if path.exists() and path.resolve().parent == out_root:
-            parser().error(f"the output folder holds the input {path}; choose another -o")
+    inputs = {path.resolve() for path, _ in tasks if path.exists()}
+    targets: dict[Path, Path] = {}
+    for path, target in tasks:  # inputs are never written, and no two inputs write one output
+        resolved = target.resolve()
+        if resolved in inputs and not args.dry_run:
+            parser().error(f"the output {target} would overwrite the input {path}; choose another -o")
+        if resolved in targets:
+            parser().error(f"{targets[resolved]} and {path} would both be written to {target}")
+        targets[resolved] = path
     progress = Progress(len(tasks), args.quiet)
     if args.jobs == 1:
         records = []

@@ -83,9 +83,14 @@ def action_fcurves(obj: bpy.types.Object, action: bpy.types.Action | None = None
         return None
     layers = getattr(action, "layers", None)
     if layers is not None and (len(layers) or not hasattr(action, "fcurves")):
-        slot = anim.action_slot if anim is not None and action == anim.action else None
-        if slot is None and len(action.slots):
-            slot = action.slots[0]
+        own = anim is not None and action == anim.action
+        slot = anim.action_slot if own else None
+        if own and slot is None:
+            raise ReadError(f"the action {action.name!r} has no slot for {obj.name!r}: assign one (Action Slot)")
+        if slot is None:  # an action not assigned (the kept original): the slot named like the object's
+            wanted = getattr(getattr(anim, "action_slot", None), "identifier", None)
+            slot = next((s for s in action.slots if s.identifier == wanted), None)
+            slot = slot or (action.slots[0] if len(action.slots) else None)
         if slot is None:
             return []
         for layer in layers:
@@ -332,19 +337,22 @@ def _fill_nan_rows(values: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray[np.boo
 def _is_dense(channel: _Channel, first: int, last: int) -> bool:
     for keys in channel.keys.values():
         inside = keys[(keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6), 0]
-        if len(inside) < 2 or np.mean(np.abs(np.diff(inside) - 1.0) < 1e-6) < DENSE_SHARE:
+        if len(inside) < 2 or np.abs(inside - np.round(inside)).max() > 1e-6:  # dense mocap sits on whole frames
+            return False
+        if np.mean(np.abs(np.diff(inside) - 1.0) < 1e-6) < DENSE_SHARE:
             return False
     return True
 
 
 def _keyed_frames(channel: _Channel | None, frames: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
-    """(frames,) True where every curve of the channel has a key."""
+    """(frames,) False where a curve of the channel skips a frame between its first and last key (a
+    gap); frames before the first or after the last key are not gaps (the take starts or ends there)."""
     keyed = np.ones(len(frames), dtype=bool)
     if channel is None:
         return keyed
     for keys in channel.keys.values():
         at = np.round(keys[:, 0]).astype(np.int64) - frames[0]
-        has = np.zeros(len(frames), dtype=bool)
+        has = (frames < np.round(keys[0, 0])) | (frames > np.round(keys[-1, 0]))
         has[at[(at >= 0) & (at < len(frames))]] = True
         keyed &= has
     return keyed
@@ -415,7 +423,7 @@ def _read_fast(obj, rig: Rig, channels, frames):
             channel = channels.get((name, prop))
             if channel is not None:
                 for index, keys in channel.keys.items():
-                    start = int(np.searchsorted(keys[:, 0], first - 0.5))
+                    start = int(np.searchsorted(keys[:, 0], first - 1e-6))
                     values[:, index] = keys[start : start + n_frames, 1]
             values, bad = _fill_nan_rows(values)
             nan_rows["location" if prop == "location" else "rotation"][:, k] |= bad
@@ -512,6 +520,7 @@ class _CurveWrite:
     interpolation: npt.NDArray[np.int32] | None  # (keys,) enum values, None keeps what is there
     handles: tuple[npt.NDArray, npt.NDArray] | None  # left and right (keys, 2), None lets update() place them
     rebuild: bool  # the key count changes: clear and add
+    handle_types: npt.NDArray[np.int32] | None = None  # (2, keys) left and right types to restore after a rebuild
 
 
 def _plan_curve(fc, data_path, index, group, frames, values, dense) -> _CurveWrite:
@@ -544,15 +553,21 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense) -> _CurveWri
     co = keys.copy()
     co[:, 1] = new_y
     if dense:
-        have = np.isin(frames, np.round(keys[inside, 0]).astype(np.int64))
+        span = np.zeros(len(frames), dtype=bool)
+        if n:
+            span = (frames >= np.round(keys[0, 0])) & (frames <= np.round(keys[-1, 0]))
+        have = np.isin(frames, np.round(keys[inside, 0]).astype(np.int64)) | ~span  # keys only inside the take
         if not have.all():  # a gap the model filled: key it, with the curve's usual interpolation
             added = frames[~have]
             usual = int(np.bincount(interp[inside] if inside.any() else interp, minlength=3).argmax()) if n else 1
             add_co = np.stack([added.astype(np.float64), values[~have]], axis=-1)
             co = np.concatenate([co, add_co])
             interp = np.concatenate([interp, np.full(len(added), usual, dtype=np.int32)])
+            kinds = np.concatenate([kinds.reshape(2, n), np.full((2, len(added)), 4, dtype=np.int32)], axis=1)
             order = np.argsort(co[:, 0], kind="stable")
-            return _CurveWrite(data_path, index, group, fc, co[order].astype(np.float32), interp[order], None, True)
+            return _CurveWrite(
+                data_path, index, group, fc, co[order].astype(np.float32), interp[order], None, True, kinds[:, order]
+            )
     return _CurveWrite(data_path, index, group, fc, co.astype(np.float32), None, handles, False)
 
 
@@ -596,14 +611,24 @@ def plan_write(
 
 
 def apply_write(obj: bpy.types.Object, plans: list[_CurveWrite]) -> None:
-    """Set the planned keys: ``foreach_set`` per curve, one pass."""
+    """Set the planned keys with ``foreach_set``. New F-curves are all created first: if Blender
+    refuses one, those created are removed again and nothing else has been touched."""
     action = obj.animation_data.action
-    fcurves = None
-    for plan in plans:
-        fc = plan.curve
-        if fc is None:
-            fcurves = fcurves or _ensure_fcurve_collection(obj, action)
-            fc = _new_fcurve(fcurves, plan.data_path, plan.index, plan.group)
+    curves = [plan.curve for plan in plans]
+    missing = [i for i, c in enumerate(curves) if c is None]
+    if missing:
+        fcurves = _ensure_fcurve_collection(obj, action)
+        created = []
+        try:
+            for i in missing:
+                created.append(_new_fcurve(fcurves, plans[i].data_path, plans[i].index, plans[i].group))
+        except Exception:
+            for fc in created:
+                fcurves.remove(fc)
+            raise
+        for i, fc in zip(missing, created, strict=True):
+            curves[i] = fc
+    for plan, fc in zip(plans, curves, strict=True):
         points = fc.keyframe_points
         if plan.rebuild:
             points.clear()
@@ -613,6 +638,9 @@ def apply_write(obj: bpy.types.Object, plans: list[_CurveWrite]) -> None:
             points.foreach_set("interpolation", plan.interpolation)
         elif plan.curve is None:
             points.foreach_set("interpolation", np.full(len(plan.co), _INTERPOLATION["LINEAR"], dtype=np.int32))
+        if plan.handle_types is not None:
+            points.foreach_set("handle_left_type", plan.handle_types[0])
+            points.foreach_set("handle_right_type", plan.handle_types[1])
         if plan.handles is not None:
             points.foreach_set("handle_left", plan.handles[0].astype(np.float32).reshape(-1))
             points.foreach_set("handle_right", plan.handles[1].astype(np.float32).reshape(-1))

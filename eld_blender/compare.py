@@ -7,6 +7,16 @@ import bpy
 from .blender_io import action_fcurves
 
 
+def kept_original(obj):
+    """The kept original of the object's current action, or None (none kept, or it belongs to
+    another action the object played when it was denoised)."""
+    original = getattr(obj, "eld_original_action", None)
+    anim = obj.animation_data
+    if original is None or anim is None or anim.action is None or obj.eld_cleaned_action != anim.action:
+        return None
+    return original
+
+
 def _assign(obj, action) -> None:
     anim = obj.animation_data
     anim.action = action
@@ -22,7 +32,7 @@ def revert_to_original(obj) -> str:
     name = cleaned.name
     _assign(obj, original)
     original.use_fake_user = False
-    obj.eld_original_action = None
+    obj.eld_original_action = obj.eld_cleaned_action = None
     obj.eld_last_summary = ""
     if cleaned.users == 0:
         bpy.data.actions.remove(cleaned)
@@ -33,7 +43,7 @@ def revert_to_original(obj) -> str:
 def accept_cleaned(obj) -> None:
     """Keep the cleaned action; delete the kept original."""
     original = obj.eld_original_action
-    obj.eld_original_action = None
+    obj.eld_original_action = obj.eld_cleaned_action = None
     original.use_fake_user = False
     if original.users == 0:
         bpy.data.actions.remove(original)

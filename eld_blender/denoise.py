@@ -25,6 +25,9 @@ MIN_MAPPED_JOINTS = 12
 #: Fewer frames than this and there is no motion to clean.
 MIN_FRAMES = 3
 RANGE_MODES = ("ACTION", "SCENE", "CUSTOM")
+#: Read-path reasons that make writing wrong: Blender would change the written keys again.
+WRITE_BLOCKERS = ("constraints", "drivers", "the action is blended", "muted curves", "non-default inheritance",
+                  "scale")  # fmt: skip
 
 
 class DenoiseError(RuntimeError):
@@ -124,12 +127,18 @@ def denoise_armature(
         progress("read", 0.0)
         take = blender_io.read_take(obj, first, last, force_evaluated=force_evaluated)
         stage("read", 0.2)
-        blocking = [r for r in take.reasons if r.startswith(("constraints", "drivers"))]
+        blocking = [r for r in take.reasons if r.startswith(WRITE_BLOCKERS)]
         if blocking and not dry_run:
             raise DenoiseError(
-                f"{'; '.join(blocking)}: the result would be changed again by them. Bake the action "
-                "(Pose > Animation > Bake Action, visual keying) or disable them first"
+                f"{'; '.join(blocking)}: Blender would change the written keys again through these. Bake "
+                "the action (Pose > Animation > Bake Action, visual keying), or disable or clear them first"
             )
+        bones = [int(b) for b in np.unique(resolved.bone_index[resolved.mapped])]  # what solve_pose turns
+        if only_selected:
+            chosen = selected_bone_names(obj)
+            bones = [k for k in bones if rig.bone_names[k] in chosen]
+            if not bones:
+                raise DenoiseError("no mapped bone is selected (turn off Selected Bones Only, or select bones)")
         denoiser = load_model(model_path(model, custom_model_path), threads)
         missing_keys = take.missing_joints(resolved)
 
@@ -148,6 +157,7 @@ def denoise_armature(
             missing_keys=missing_keys,
             progress=cleanup_progress,
             first_frame=first,
+            free_joints=set(bones) if only_selected else None,
         )
         clock[0] = time.perf_counter()
         if results is not None:
@@ -170,12 +180,6 @@ def denoise_armature(
             summary["timings"] = timings
             return summary
 
-        bones = [int(b) for b in np.unique(resolved.bone_index[resolved.mapped])]  # what solve_pose turns
-        if only_selected:
-            chosen = selected_bone_names(obj)
-            bones = [k for k in bones if rig.bone_names[k] in chosen]
-            if not bones:
-                raise DenoiseError("no mapped bone is selected (turn off Selected Bones Only, or select bones)")
         write_location = [k for k in bones if rig.skeleton.parents[k] < 0]
         try:
             plans = blender_io.plan_write(obj, take, result.rotations, result.translations, bones, write_location)
@@ -183,9 +187,20 @@ def denoise_armature(
             raise DenoiseError(str(exc)) from exc
         stage("plan", 0.95)
 
-        if keep_original and obj.eld_original_action is None:
-            obj.eld_original_action = blender_io.keep_original(obj)
-        blender_io.apply_write(obj, plans)
+        action = obj.animation_data.action
+        if action.users > 1 + int(action.use_fake_user):
+            report({"WARNING"}, f"action {action.name!r} has {action.users} users: all of them change")
+        fresh_copy = None
+        if keep_original and (obj.eld_original_action is None or obj.eld_cleaned_action != action):
+            fresh_copy = blender_io.keep_original(obj)  # the first original of this action is kept
+        try:
+            blender_io.apply_write(obj, plans)
+        except Exception as exc:  # Blender refused a new F-curve: nothing was written
+            if fresh_copy is not None:
+                bpy.data.actions.remove(fresh_copy)
+            raise DenoiseError(f"writing the keys failed, nothing was changed: {exc}") from exc
+        if fresh_copy is not None:
+            obj.eld_original_action, obj.eld_cleaned_action = fresh_copy, action
         stage("write", 1.0)
         summary["bones_written"] = len(bones)
         summary["keys_written"] = int(sum(len(p.co) for p in plans))

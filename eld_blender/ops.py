@@ -138,12 +138,14 @@ def last_summary(obj) -> dict | None:
 
 
 def _original_poll(cls, context) -> bool:
+    from .compare import kept_original
+
     obj = context.active_object
-    if obj is None or obj.type != "ARMATURE" or getattr(obj, "eld_original_action", None) is None:
-        cls.poll_message_set("The active armature has no kept original (denoise it with Keep Original on)")
+    if obj is None or obj.type != "ARMATURE" or obj.animation_data is None or obj.animation_data.action is None:
+        cls.poll_message_set("Select an armature with an action")
         return False
-    if obj.animation_data is None or obj.animation_data.action is None:
-        cls.poll_message_set("The active armature has no action")
+    if kept_original(obj) is None:
+        cls.poll_message_set("No kept original of this action (denoise it with Keep Original on)")
         return False
     return True
 

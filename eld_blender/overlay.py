@@ -106,7 +106,9 @@ def visible_fcurves(obj, space=None) -> list:
 
 def ghost_curves(obj, frames: tuple[float, float], color, width: float = 1.5, space=None, scene=None) -> list[Curve]:
     """The kept original's curves matching the visible cleaned ones, over ``frames`` (first, last)."""
-    original = getattr(obj, "eld_original_action", None)
+    from .compare import kept_original
+
+    original = kept_original(obj)
     if original is None:
         return []
     scene = scene or bpy.context.scene
@@ -138,6 +140,8 @@ def draw_handler() -> None:
     if settings is None or not settings.show_compare or region is None:
         return
     if obj is None or obj.type != "ARMATURE" or getattr(obj, "eld_original_action", None) is None:
+        return
+    if obj.animation_data is None or obj.animation_data.action is None:
         return
     prefs = _preferences()
     color = tuple(prefs.ghost_color[:3]) + (prefs.ghost_opacity,) if prefs else (0.6, 0.6, 0.6, 0.35)

@@ -99,11 +99,15 @@ def register():
     bpy.types.Object.eld_original_action = bpy.props.PointerProperty(
         type=bpy.types.Action, name="Original Action", description="The action as it was before denoising"
     )
+    bpy.types.Object.eld_cleaned_action = bpy.props.PointerProperty(
+        type=bpy.types.Action, name="Cleaned Action", description="The action the kept original is the original of"
+    )
     bpy.types.Object.eld_last_summary = bpy.props.StringProperty(name="Last Denoise", default="")
 
 
 def unregister():
     del bpy.types.Object.eld_last_summary
+    del bpy.types.Object.eld_cleaned_action
     del bpy.types.Object.eld_original_action
     del bpy.types.Armature.eld_joint_map
     del bpy.types.Scene.eld_settings

@@ -21,17 +21,40 @@ def _joint_map_status(layout, obj, preset: str) -> None:
         layout.label(text="Missing: " + ", ".join(resolved.missing[:6]) + (" ..." if len(resolved.missing) > 6 else ""))
 
 
-def _model_label(layout, model: str, context) -> None:
-    from .inference import ModelError, load_model
+_model_labels: dict[tuple, tuple[str, str]] = {}
 
-    addon = context.preferences.addons.get(__package__)
-    path = addon.preferences.custom_model_path if (addon and model == "CUSTOM") else model
+
+def _model_text(path: str, threads: int) -> tuple[str, str]:
+    """(text, icon) describing a model; cached per file and modification time, failures included,
+    so a redraw never loads a model twice (the session itself is shared with the operator)."""
+    import os
+
+    from .inference import ModelError, load_model, shipped_model_path
+
+    file = shipped_model_path(path) if path in ("eld", "eld_paper") else path
     try:
-        denoiser = load_model(bpy.path.abspath(path) if model == "CUSTOM" else path)
-    except ModelError as exc:
-        layout.label(text=str(exc), icon="ERROR")
+        key = (file, os.path.getmtime(file), threads)
+    except OSError:
+        return f"model file not found: {file}", "ERROR"
+    if key not in _model_labels:
+        try:
+            denoiser = load_model(path, threads)
+            text = f"Model: {denoiser.name} {denoiser.version} ({denoiser.settings.window}-frame windows)"
+            _model_labels[key] = (text, "NONE")
+        except ModelError as exc:
+            _model_labels[key] = (str(exc), "ERROR")
+    return _model_labels[key]
+
+
+def _model_label(layout, model: str, context) -> None:
+    addon = context.preferences.addons.get(__package__)
+    prefs = addon.preferences if addon else None
+    path = bpy.path.abspath(prefs.custom_model_path) if (prefs and model == "CUSTOM") else model
+    if model == "CUSTOM" and not path:
+        layout.label(text="No custom model file set in the preferences", icon="ERROR")
         return
-    layout.label(text=f"Model: {denoiser.name} {denoiser.version} ({denoiser.settings.window}-frame windows)")
+    text, icon = _model_text(path, prefs.onnx_threads if prefs else 0)
+    layout.label(text=text, icon=icon)
 
 
 def draw_denoise_panel(layout, context) -> None:
@@ -90,9 +113,11 @@ def draw_denoise_panel(layout, context) -> None:
 
 def draw_compare_panel(layout, context, most_changed: int = 5) -> None:
     """Compare with the original: the toggle, the most changed bones, revert and accept."""
+    from .compare import kept_original
+
     obj = context.active_object
-    if obj is None or obj.type != "ARMATURE" or getattr(obj, "eld_original_action", None) is None:
-        layout.label(text="No kept original: denoise with Keep Original on", icon="INFO")
+    if obj is None or obj.type != "ARMATURE" or obj.animation_data is None or kept_original(obj) is None:
+        layout.label(text="No kept original of this action: denoise with Keep Original on", icon="INFO")
         return
     layout.prop(context.scene.eld_settings, "show_compare")
     layout.label(text=f"Original: {obj.eld_original_action.name}", icon="ACTION")

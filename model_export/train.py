@@ -47,6 +47,8 @@ DEFAULTS = dict(
     threads=2,
     smoke=False,
     ablate="",  # comma-separated changes to undo from the config, for ablations: see ABLATIONS
+    init="",  # a checkpoint of the same config to start from (fine-tuning); "" trains from scratch
+    relative_floor_cm=2.0,  # the relative loss's floor (see RELATIVE_FLOOR); smaller weighs small jitter more
 )
 # Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
 ABLATIONS = {
@@ -98,7 +100,11 @@ RELATIVE_FLOOR = (2.0 / 120.0) ** 2
 
 
 def loss_terms(
-    pred: torch.Tensor, target: torch.Tensor, parents: torch.Tensor, inputs: torch.Tensor | None = None
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    parents: torch.Tensor,
+    inputs: torch.Tensor | None = None,
+    floor: float = RELATIVE_FLOOR,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Position MSE and bone-length MAE, both in model space. (batch, window, 3J) tensors.
     With ``inputs``, each window's terms are divided by that window's input position MSE."""
@@ -115,7 +121,7 @@ def loss_terms(
     true_len = torch.linalg.norm(g[:, :, child] - g[:, :, parent], dim=-1)
     bone = torch.mean(torch.abs(pred_len - true_len), dim=(1, 2))
     if inputs is not None:
-        scale = torch.mean((inputs[..., : pred.shape[-1]] - target) ** 2, dim=(1, 2)) + RELATIVE_FLOOR
+        scale = torch.mean((inputs[..., : pred.shape[-1]] - target) ** 2, dim=(1, 2)) + floor
         position, bone = position / scale, bone / scale.sqrt()
     return position.mean(), bone.mean()
 
@@ -182,7 +188,14 @@ def train(args: argparse.Namespace) -> dict:
         flush=True,
     )
     model = build(cfg)
+    if args.init:
+        start_from = torch.load(args.init, map_location="cpu", weights_only=False)
+        if start_from["model_args"] != cfg.to_dict():
+            raise SystemExit(f"{args.init} is not a {args.config} model with these settings")
+        model.load_state_dict(start_from["state_dict"])
+        print(f"starting from {args.init}", flush=True)
     print(f"parameters: {sum(p.numel() for p in model.parameters()):,}", flush=True)
+    floor = (args.relative_floor_cm / settings.coordinate_scale_cm) ** 2
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
     parents = torch.as_tensor(MODEL_PARENTS)
     epochs = 1 if args.smoke else (args.epochs or choices["epochs"])
@@ -203,7 +216,7 @@ def train(args: argparse.Namespace) -> dict:
         ):
             if args.smoke and step >= 3:
                 break
-            position, bone = loss_terms(model(x), y, parents, x if choices["relative_loss"] else None)
+            position, bone = loss_terms(model(x), y, parents, x if choices["relative_loss"] else None, floor)
             loss = POSITION_WEIGHT * position + BONE_WEIGHT * bone
             optimizer.zero_grad()
             loss.backward()

@@ -140,6 +140,7 @@ def clean_take(
     missing_keys: npt.NDArray[np.bool_] | None = None,  # (frames, 22) joints whose keys were missing or NaN
     progress: Callable[[str], None] | None = None,
     first_frame: int = 0,  # the scene frame of row 0, for messages
+    free_joints: set[int] | None = None,  # skeleton joints the cleanup may change (None: every mapped one)
 ) -> CleanupResult:
     """Denoise one take: positions -> missing detection -> model -> strength -> bone lengths -> solve."""
     timings: dict[str, float] = {}
@@ -205,7 +206,7 @@ def clean_take(
         block = slice(start, start + CHUNK_FRAMES)
         new_rot[block], new_trans[block], heads, world_rot = solve_pose(
             skeleton, rotations[block], translations[block], targets[block], joint_map, top, return_pose=True,
-            original_pose=poses[number],
+            original_pose=poses[number], free_joints=free_joints,
         )  # fmt: skip
         points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))  # armature space
         result_world[block] = points @ top[:3, :3].T + top[:3, 3]

@@ -71,6 +71,7 @@ def solve_pose(
     root_matrix: npt.NDArray | None = None,  # (4, 4) object matrix the positions are given in
     return_pose: bool = False,
     original_pose: tuple[npt.NDArray, npt.NDArray] | None = None,  # forward_kinematics of the input, if known
+    free_joints: set[int] | None = None,  # only these joints may change (None: all); the rest keep their pose
 ):
     """Local rotations and translations that put the mapped bone points on ``target_positions``
     (with ``return_pose``, also the solved pose's joint positions and world rotations, armature space).
@@ -110,7 +111,7 @@ def solve_pose(
         if p < 0:
             parent_rot = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
             parent_pos = np.zeros((n_frames, 3))
-            if j in head_target_of:  # root location onto its target, where the target is known
+            if j in head_target_of and (free_joints is None or j in free_joints):  # root onto its target
                 wanted_root = targets[:, head_target_of[j][0]] - skeleton.offsets[j]
                 solved = np.einsum("ji,fj->fi", skeleton.rest_rotations[j], wanted_root)
                 translations[:, j] = np.where(np.isfinite(solved), solved, translations[:, j])
@@ -123,6 +124,8 @@ def solve_pose(
         world_rot[:, j] = start
         if j not in head_target_of and j not in tail_target_of and p >= 0:
             continue  # an unmapped bone keeps its original local rotation
+        if free_joints is not None and j not in free_joints:
+            continue  # a bone left out keeps its original local rotation; those below solve under it
 
         # Vectors, in the joint's own frame, to the points this joint aims (from the original pose).
         inv_orig = np.swapaxes(orig_rot[:, j], -1, -2)
@@ -188,10 +191,14 @@ def rotations_to_mode(
         half = np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), q[..., 0])
         sin_half = np.sin(half)[..., None]
         axis = np.where(sin_half > 1e-12, q[..., 1:] / np.where(sin_half > 1e-12, sin_half, 1.0), [0.0, 1.0, 0.0])
-        if reference is not None:  # keep the original axis where the rotation is (nearly) none
+        angle = 2.0 * half[..., None]
+        if reference is not None:
             ref_axis = np.asarray(reference, dtype=np.float64)[..., 1:]
-            axis = np.where(sin_half > 1e-12, axis, ref_axis)
-        return np.concatenate([2.0 * half[..., None], axis], axis=-1)
+            axis = np.where(sin_half > 1e-12, axis, ref_axis)  # keep the original axis where there is no rotation
+            # (angle, axis) and (-angle, -axis) are the same rotation: keep the axis on the original's side
+            flip = np.sum(axis * ref_axis, axis=-1, keepdims=True) < 0
+            angle, axis = np.where(flip, -angle, angle), np.where(flip, -axis, axis)
+        return np.concatenate([angle, axis], axis=-1)
     return matrix_to_euler(rotations, mode, reference)
 
 

@@ -121,3 +121,31 @@ def test_a_read_only_linked_action_is_refused(take, tmp_path):
     bpy.context.view_layer.objects.active = local
     before = keys_snapshot(local)
     _fails_cleanly(local, before, "is linked from .*library.blend.* make it local first")
+
+
+def test_a_blended_action_is_refused(take):
+    obj, before = take
+    obj.animation_data.action_influence = 0.5
+    _fails_cleanly(obj, before, "the action is blended")
+
+
+def test_a_range_past_the_keys_adds_no_keys(take):
+    obj, before = take
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT", frame_range="CUSTOM", frame_start=1, frame_end=400) == {"FINISHED"}
+    after = keys_snapshot(obj)
+    for path in before:  # the take ends at frame 344: nothing is invented after it
+        assert np.array_equal(before[path][0].reshape(-1, 2)[:, 0], after[path][0].reshape(-1, 2)[:, 0])
+    assert '"gaps_filled": 0' in obj.eld_last_summary
+
+
+def test_an_action_without_a_slot_is_refused_on_layered_actions(take):
+    obj, before = take
+    anim = obj.animation_data
+    if not hasattr(anim, "action_slot"):  # Blender 4.2/4.3: actions have no slots, nothing to refuse
+        assert hasattr(anim.action, "fcurves") and bpy.app.version < (4, 4, 0)
+        return
+    anim.action_slot = None
+    with pytest.raises(RuntimeError, match="has no slot"):
+        bpy.ops.anim.eld_denoise("EXEC_DEFAULT")
+    anim.action_slot = anim.action.slots[0]
+    assert same_keys(before, keys_snapshot(obj))

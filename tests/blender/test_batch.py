@@ -207,3 +207,12 @@ def test_plots_draw_a_before_after_picture_per_file_with_the_overlay_code(librar
         cleaned = (pixels[..., 2] > 0.6) & (pixels[..., 0] < 0.4)  # blue: after
         assert ghost.sum() > 2000 and cleaned.sum() > 2000
         assert (width, height) == (1000, 540)  # three bands
+
+
+def test_an_output_folder_that_would_overwrite_inputs_is_refused(library, tmp_path):
+    copy = tmp_path / "lib"
+    shutil.copytree(library, copy)
+    before = _digest(copy)
+    run = _run(_module_form([copy], copy, "--recursive"), tmp_path)
+    assert run.returncode == 2 and "would overwrite the input" in run.stderr
+    assert _digest(copy) == before

@@ -139,3 +139,23 @@ def test_the_draw_handler_is_added_on_register_and_removed_on_unregister(blender
         bpy.types.SpaceGraphEditor.draw_handler_remove(handle, "WINDOW")
     enable_addon()
     assert addon("overlay")._handle is not None
+
+
+def test_the_kept_original_belongs_to_its_action(cleaned, cmu_dir, tmp_path):
+    obj, walk_before = cleaned
+    walk = obj.animation_data.action
+    other = rigged_case(cmu_dir / "05_06.bvh.gz", SNR10)
+    run_obj = import_motion(other.noisy.frames(0, 300), tmp_path, "other")
+    run = run_obj.animation_data.action
+    bpy.context.view_layer.objects.active = obj
+    obj.animation_data.action = run  # the same armature now plays another action
+    if hasattr(obj.animation_data, "action_slot") and obj.animation_data.action_slot is None:
+        obj.animation_data.action_slot = run.slots[0]
+    assert addon("compare").kept_original(obj) is None  # Walk's original is not Run's
+    assert not bpy.ops.anim.eld_revert.poll()
+    run_before = keys_snapshot(obj)
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
+    assert obj.eld_original_action.name == f"{run.name} (original)"
+    assert bpy.ops.anim.eld_revert("EXEC_DEFAULT") == {"FINISHED"}
+    assert same_keys(run_before, keys_snapshot(obj))
+    assert f"{walk.name} (original)" in bpy.data.actions  # Walk's original is still kept

@@ -173,3 +173,11 @@ def test_a_symmetric_rig_does_not_switch_sides_between_frames(cmu_dir):
     steps = _angle_between(new_r[:-1, hip], new_r[1:, hip])
     own = _angle_between(r[:-1, hip], r[1:, hip])
     assert steps.max() < own.max() + 0.5
+
+
+def test_axis_angle_keeps_the_sign_of_the_original_keys():
+    from eld_blender.core.geometry import mode_to_rotations, rotations_to_mode
+
+    original = np.array([[-0.3, 1.0, 0.0, 0.0], [0.2, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, -1.0]])
+    back = rotations_to_mode(mode_to_rotations(original, "AXIS_ANGLE"), "AXIS_ANGLE", original)
+    np.testing.assert_allclose(back, original, atol=1e-12)
