@@ -38,6 +38,7 @@ import json
 import os
 import selectors
 import subprocess
+import threading
 import time
 import traceback
 from dataclasses import asdict, dataclass
@@ -310,7 +311,7 @@ def _plot(target: Path, before, after) -> None:
 def process_file(path: Path, target: Path, options: Options, skip_existing: bool = False) -> dict:
     """One input -> its output and its report record; never raises."""
     started = time.perf_counter()
-    if os.environ.get("ELD_BATCH_CRASH_ON") == path.name:  # fault injection for the tests: a hard crash
+    if _in_worker and os.environ.get("ELD_BATCH_CRASH_ON") == path.name:  # tests: a worker's hard crash
         os.abort()
     record = {"path": str(path), "output": None if options.dry_run else str(target), "status": "ok", "error": None}
     try:
@@ -378,7 +379,9 @@ def _worker_command(options: Options) -> list[str]:
 
 
 def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, skip: bool, progress) -> list[dict]:
-    """Files handed to ``jobs`` worker processes one at a time; a dead worker's file fails, a new one starts."""
+    """Files handed out one at a time to ``jobs - 1`` worker processes and to this process itself,
+    which takes BVH files only (their path is pure numpy, safe in a thread beside the pipes) and so
+    needs no start-up of its own. A dead worker's file fails and a new worker starts."""
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -397,6 +400,22 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
     pending = sorted(enumerate(tasks), key=size, reverse=True)  # longest first: the workers end together
     results: dict[int, dict] = {}
     selector = selectors.DefaultSelector()
+    lock = threading.Lock()
+
+    def take(local: bool):
+        with lock:
+            for i, (_index, task) in enumerate(pending):
+                if not local or (task[0].suffix.lower() == ".bvh" and not options.plots):
+                    return pending.pop(i)
+        return None
+
+    def local_worker():
+        while (picked := take(local=True)) is not None:
+            index, (path, target) = picked
+            record = process_file(path, target, options, skip)
+            with lock:
+                results[index] = record
+                progress.update(record)
 
     def start():
         proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
@@ -405,8 +424,9 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
         feed(state)
 
     def feed(state):
-        if pending:
-            index, (path, target) = pending.pop(0)
+        picked = take(local=False)
+        if picked is not None:
+            index, (path, target) = picked
             state["task"] = index
             task = json.dumps({"path": str(path), "target": str(target), "skip": skip}) + "\n"
             try:
@@ -422,11 +442,14 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
                 pass
 
     def finished(state, record):
-        results[state["task"]] = record
-        progress.update(record)
+        with lock:
+            results[state["task"]] = record
+            progress.update(record)
 
-    for _ in range(min(jobs, len(tasks))):
+    for _ in range(min(jobs - 1, len(tasks))):
         start()
+    here = threading.Thread(target=local_worker, name="eld-batch-local")
+    here.start()
     while selector.get_map():
         for key, _ in selector.select():
             state = key.data
@@ -449,11 +472,17 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
                                  "error": f"the worker process crashed on this file (exit code {code})"})  # fmt: skip
                 if pending:
                     start()
+    here.join()
     return [results[i] for i in range(len(tasks))]
+
+
+_in_worker = False
 
 
 def worker(options: Options) -> int:
     """Read tasks (JSON lines) from stdin, write one record line per task to stdout."""
+    global _in_worker
+    _in_worker = True
     try:
         for line in sys.stdin:
             task = json.loads(line)

@@ -135,17 +135,17 @@ def test_the_bvh_batch_output_matches_the_operator_in_blender(library, tmp_path,
 def test_jobs_two_skip_existing_dry_run_and_a_crashing_worker(library, tmp_path):
     out = tmp_path / "out"
     flags = ["--recursive", "--jobs", "2", "--report", tmp_path / "r.json"]
-    run = _run(_module_form([library], out, *flags), tmp_path, {"ELD_BATCH_CRASH_ON": "05_06.bvh"})
+    run = _run(_module_form([library], out, *flags), tmp_path, {"ELD_BATCH_CRASH_ON": "02_01.fbx"})
     assert run.returncode == 1
     report = json.loads((tmp_path / "r.json").read_text())
     statuses = {Path(r["path"]).name: (r["status"], r["error"]) for r in report["files"]}
-    assert statuses["05_06.bvh"][0] == "failed" and "crashed" in statuses["05_06.bvh"][1]
-    assert statuses["02_01.bvh"][0] == statuses["02_01.fbx"][0] == statuses["02_01.blend"][0] == "ok"
+    assert statuses["02_01.fbx"][0] == "failed" and "crashed" in statuses["02_01.fbx"][1]  # FBX: a worker's
+    assert statuses["02_01.bvh"][0] == statuses["05_06.bvh"][0] == statuses["02_01.blend"][0] == "ok"
     again = _run(_module_form([library], out, *flags, "--skip-existing"), tmp_path)
     report = json.loads((tmp_path / "r.json").read_text())
     statuses = {Path(r["path"]).name: r["status"] for r in report["files"]}
-    assert statuses["05_06.bvh"] == "ok"  # resumed: only the missing output is made
-    assert [statuses[n] for n in ("02_01.bvh", "02_01.fbx", "02_01.blend")] == ["skipped"] * 3
+    assert statuses["02_01.fbx"] == "ok"  # resumed: only the missing output is made
+    assert [statuses[n] for n in ("02_01.bvh", "05_06.bvh", "02_01.blend")] == ["skipped"] * 3
     assert again.returncode == 1  # the two faulty files still fail
 
     dry = tmp_path / "dry"
