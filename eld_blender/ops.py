@@ -25,6 +25,14 @@ def _preferences(context):
     return addon.preferences if addon else None
 
 
+def _any_armature_poll(cls, context) -> bool:
+    obj = context.active_object
+    if obj is None or obj.type != "ARMATURE":
+        cls.poll_message_set("Select an armature")
+        return False
+    return True
+
+
 def _armature_poll(cls, context) -> bool:
     obj = context.active_object
     if obj is None or obj.type != "ARMATURE":
@@ -99,11 +107,7 @@ class ANIM_OT_eld_joint_map_from_preset(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or obj.type != "ARMATURE":
-            cls.poll_message_set("Select an armature")
-            return False
-        return True
+        return _any_armature_poll(cls, context)
 
     def execute(self, context):
         from .core.jointset import MODEL_JOINTS
@@ -199,11 +203,7 @@ class ANIM_OT_eld_select_bone(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or obj.type != "ARMATURE":
-            cls.poll_message_set("Select an armature")
-            return False
-        return True
+        return _any_armature_poll(cls, context)
 
     def execute(self, context):
         from .compare import frame_bone_curves

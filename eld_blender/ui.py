@@ -134,45 +134,38 @@ def draw_compare_panel(layout, context, most_changed: int = 5) -> None:
     row.operator("anim.eld_accept", icon="CHECKMARK")
 
 
-class VIEW3D_PT_eld_denoise(bpy.types.Panel):
+class _MocapSidebar:
+    """The "Mocap" tab of a sidebar; subclasses name the space and what they draw."""
+
+    bl_region_type = "UI"
+    bl_category = "Mocap"
+    draw_function = staticmethod(draw_denoise_panel)
+
+    def draw(self, context):
+        self.draw_function(self.layout, context)
+
+
+class VIEW3D_PT_eld_denoise(_MocapSidebar, bpy.types.Panel):
     bl_label = "Denoise selected action"
     bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Mocap"
-
-    def draw(self, context):
-        draw_denoise_panel(self.layout, context)
 
 
-class GRAPH_PT_eld_denoise(bpy.types.Panel):
+class GRAPH_PT_eld_denoise(_MocapSidebar, bpy.types.Panel):
     bl_label = "Denoise selected action"
     bl_space_type = "GRAPH_EDITOR"
-    bl_region_type = "UI"
-    bl_category = "Mocap"
-
-    def draw(self, context):
-        draw_denoise_panel(self.layout, context)
 
 
-class GRAPH_PT_eld_compare(bpy.types.Panel):
+class GRAPH_PT_eld_compare(_MocapSidebar, bpy.types.Panel):
     bl_label = "Compare with original"
     bl_space_type = "GRAPH_EDITOR"
-    bl_region_type = "UI"
-    bl_category = "Mocap"
-
-    def draw(self, context):
-        draw_compare_panel(self.layout, context)
+    draw_function = staticmethod(draw_compare_panel)
 
 
-class VIEW3D_PT_eld_compare(bpy.types.Panel):
+class VIEW3D_PT_eld_compare(_MocapSidebar, bpy.types.Panel):
     bl_label = "Compare with original"
     bl_space_type = "VIEW_3D"
-    bl_region_type = "UI"
-    bl_category = "Mocap"
     bl_options = {"DEFAULT_CLOSED"}
-
-    def draw(self, context):
-        draw_compare_panel(self.layout, context)
+    draw_function = staticmethod(draw_compare_panel)
 
 
 classes = (VIEW3D_PT_eld_denoise, GRAPH_PT_eld_denoise, GRAPH_PT_eld_compare, VIEW3D_PT_eld_compare)
