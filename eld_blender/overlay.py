@@ -104,6 +104,25 @@ def visible_fcurves(obj, space=None) -> list:
     return curves
 
 
+#: The original's keys, read once per curve and kept while the same original is shown: a redraw
+#: then slices arrays instead of reading every key of every curve again (a 100,000-frame take
+#: would take a third of a second per redraw). Keyed by the original's address, which undo and
+#: file loading change, so they never serve stale keys.
+_ghost_keys: dict[tuple, npt.NDArray[np.float64]] = {}
+_ghost_owner: list[int] = [0]
+
+
+def _cached_keys(original, ghost) -> npt.NDArray[np.float64]:
+    owner = original.as_pointer()
+    if _ghost_owner[0] != owner:
+        _ghost_keys.clear()
+        _ghost_owner[0] = owner
+    key = (ghost.data_path, ghost.array_index, len(ghost.keyframe_points))
+    if key not in _ghost_keys:
+        _ghost_keys[key] = _keys(ghost)
+    return _ghost_keys[key]
+
+
 def ghost_curves(obj, frames: tuple[float, float], color, width: float = 1.5, space=None, scene=None) -> list[Curve]:
     """The kept original's curves matching the visible cleaned ones, over ``frames`` (first, last)."""
     from .compare import kept_original
@@ -118,9 +137,10 @@ def ghost_curves(obj, frames: tuple[float, float], color, width: float = 1.5, sp
         ghost = by_path.get((fc.data_path, fc.array_index))
         if ghost is None:
             continue
-        keys = _keys(ghost)
-        inside = (keys[:, 0] >= frames[0] - 1) & (keys[:, 0] <= frames[1] + 1)
-        points = keys[inside]
+        keys = _cached_keys(original, ghost)
+        start = np.searchsorted(keys[:, 0], frames[0] - 1, side="left")  # keys are sorted by frame
+        stop = np.searchsorted(keys[:, 0], frames[1] + 1, side="right")
+        points = keys[start:stop].copy()
         points[:, 1] *= _display_scale(fc, scene)
         out.append(Curve(points, tuple(color), width))
     return out
@@ -234,6 +254,7 @@ def register() -> None:
 
 def unregister() -> None:
     global _handle
+    _ghost_keys.clear()
     if _handle is not None:
         bpy.types.SpaceGraphEditor.draw_handler_remove(_handle, "WINDOW")
         _handle = None
