@@ -51,7 +51,7 @@ def import_take(bpy, motion: Motion, work: Path):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     import addon_utils  # Blender's own module (bpy is imported)
 
-    from demo.run_demo import ADDON
+    from tools.dev_extension import ADDON_MODULE as ADDON
 
     addon_utils.enable(ADDON, default_set=True)
     start = time.perf_counter()

@@ -30,11 +30,12 @@ from eld_blender.core.corruption import gap_mask
 from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, LEFT_KNEE, MODEL_JOINTS
 from eld_blender.core.metrics import accel_error, ble_cm, masked_rmse_cm, rmse_cm
 from model_export.evaluate import PROTOCOLS, motion_model_positions, rigged_case
+from tools.dev_extension import ADDON_MODULE as ADDON
+from tools.dev_extension import install_development_extension
 
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED_TAKE = REPO / "tests" / "data" / "02_01.bvh.gz"
 OUT = REPO / "out"
-ADDON = "bl_ext.user_default.eld_blender"
 JITTER = next(p for p in PROTOCOLS if p.name == "jitter1cm")
 SEED = 2024
 THIGH_PATH = 'pose.bones["lThigh"].rotation_euler'
@@ -44,12 +45,7 @@ def start_blender():
     """Headless bpy with a throwaway user folder and the add-on as a development extension."""
     user = Path(tempfile.mkdtemp(prefix="eld_demo_user_"))
     os.environ["BLENDER_USER_RESOURCES"] = str(user)
-    target = user / "extensions" / "user_default" / "eld_blender"
-    target.mkdir(parents=True)
-    for entry in (REPO / "eld_blender").iterdir():
-        if entry.name != "__pycache__":
-            (target / entry.name).symlink_to(entry)
-    (target / "blender_manifest.toml").symlink_to(REPO / "blender_manifest.toml")
+    install_development_extension(user)
     import bpy
 
     # isort: split
@@ -68,11 +64,9 @@ def curve_values(bpy, obj, data_path: str, index: int, frames: np.ndarray) -> np
 
 
 def joint_positions(bpy, obj, frames) -> np.ndarray:
-    from bl_ext.user_default.eld_blender.blender_io import evaluated_joint_heads_tails
+    from bl_ext.user_default.eld_blender.blender_io import evaluated_model_joints
 
-    heads, tails = evaluated_joint_heads_tails(obj, frames)
-    resolved = CMU_BVH_JOINT_MAP.resolve([b.name for b in obj.pose.bones])
-    return resolved.gather(heads, tails) @ Z_UP_TO_Y_UP.T
+    return evaluated_model_joints(obj, frames, CMU_BVH_JOINT_MAP) @ Z_UP_TO_Y_UP.T
 
 
 def picture(truth, noisy, cleaned, curves, gaps, fps, path: Path) -> None:

@@ -184,10 +184,6 @@ def armature_rig(obj: bpy.types.Object) -> Rig:
     )
 
 
-def resolve_joint_map(rig: Rig, joint_map: JointMap) -> ResolvedJointMap:
-    return joint_map.resolve(rig.bone_names)
-
-
 # --- reading a take ------------------------------------------------------------------------------
 
 
@@ -256,7 +252,11 @@ class _Channel:
     keys: dict[int, npt.NDArray[np.float64]] = field(default_factory=dict)  # (keys, 2) frame, value
 
 
-def _bone_channels(fcurves, bone_names: tuple[str, ...]) -> tuple[dict[tuple[str, str], _Channel], list[str]]:
+def _bone_channels(
+    fcurves, bone_names: tuple[str, ...], read_keys: bool = True
+) -> tuple[dict[tuple[str, str], _Channel], list[str]]:
+    """The pose-bone F-curves by (bone, property), with their keys read once unless ``read_keys`` is
+    off; and the paths of F-curves that move the object itself."""
     channels: dict[tuple[str, str], _Channel] = {}
     other: list[str] = []
     names = set(bone_names)
@@ -265,7 +265,8 @@ def _bone_channels(fcurves, bone_names: tuple[str, ...]) -> tuple[dict[tuple[str
         if match and _unescape(match.group(1)) in names:
             channel = channels.setdefault((_unescape(match.group(1)), match.group(2)), _Channel())
             channel.curves[fc.array_index] = fc
-            channel.keys[fc.array_index] = _curve_keys(fc)
+            if read_keys:
+                channel.keys[fc.array_index] = _curve_keys(fc)
         elif fc.data_path in _OBJECT_TRANSFORMS:
             other.append(fc.data_path)
     return channels, other
@@ -495,16 +496,25 @@ def evaluated_joint_heads_tails(obj: bpy.types.Object, frames) -> tuple[npt.NDAr
     scene = bpy.context.scene
     keep = scene.frame_current
     world = np.array(obj.matrix_world)
-    heads, tails = [], []
+    n_bones = len(obj.pose.bones)
+    heads = np.empty((len(frames), n_bones * 3), dtype=np.float32)
+    tails = np.empty_like(heads)
     try:
-        for frame in frames:
+        for i, frame in enumerate(frames):  # the reference: Blender evaluates each frame
             scene.frame_set(int(frame))
-            heads.append([tuple(b.head) for b in obj.pose.bones])
-            tails.append([tuple(b.tail) for b in obj.pose.bones])
+            obj.pose.bones.foreach_get("head", heads[i])
+            obj.pose.bones.foreach_get("tail", tails[i])
     finally:
         scene.frame_set(keep)
-    heads, tails = np.array(heads), np.array(tails)
+    heads = heads.reshape(len(frames), n_bones, 3).astype(np.float64)
+    tails = tails.reshape(len(frames), n_bones, 3).astype(np.float64)
     return heads @ world[:3, :3].T + world[:3, 3], tails @ world[:3, :3].T + world[:3, 3]
+
+
+def evaluated_model_joints(obj: bpy.types.Object, frames, joint_map: JointMap) -> npt.NDArray[np.float64]:
+    """(frames, 22, 3) the model joints as Blender evaluates them, world (Blender axes); NaN if unmapped."""
+    heads, tails = evaluated_joint_heads_tails(obj, frames)
+    return joint_map.resolve([b.name for b in obj.pose.bones]).gather(heads, tails)
 
 
 # --- writing -------------------------------------------------------------------------------------
@@ -581,7 +591,7 @@ def plan_write(
 ) -> list[_CurveWrite]:
     """Every curve's new keys, computed before anything is written (raises on non-finite values)."""
     fcurves = action_fcurves(obj)
-    channels, _ = _bone_channels(fcurves, take.rig.bone_names)
+    channels, _ = _bone_channels(fcurves, take.rig.bone_names, read_keys=False)  # _plan_curve reads its own
     plans = []
     in_mode = {}
     for mode in {take.rig.rotation_modes[k] for k in bones}:  # one conversion per rotation mode

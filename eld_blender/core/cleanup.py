@@ -24,7 +24,7 @@ import numpy.typing as npt
 from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
-from .normalize import rest_bone_lengths
+from .normalize import bone_lengths, rest_bone_lengths
 from .skeleton import Skeleton, forward_kinematics, tail_positions
 
 #: Blender world (Z up) -> model axes (Y up): (x, y, z) -> (x, z, -y).
@@ -117,15 +117,8 @@ def _most_changed(change_cm: npt.NDArray, joint_map: ResolvedJointMap, bone_name
 
 def _bone_length_error(positions: npt.NDArray, rest_lengths: npt.NDArray) -> float:
     """Mean |bone length - rest length| over the mapped bones and frames, world units."""
-    errors = []
-    for j, p in enumerate(MODEL_PARENTS):
-        if p < 0 or not np.isfinite(rest_lengths[j]):
-            continue
-        length = np.linalg.norm(positions[:, j] - positions[:, p], axis=-1)
-        errors.append(np.abs(length - rest_lengths[j]))
-    if not errors:
-        return 0.0
-    values = np.concatenate(errors)
+    bones = (MODEL_PARENTS >= 0) & np.isfinite(rest_lengths)
+    values = np.abs(bone_lengths(positions) - rest_lengths)[:, bones]
     return float(np.nanmean(values)) if np.isfinite(values).any() else 0.0
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .jointset import MODEL_PARENTS
+from .normalize import bone_lengths
 
 #: A joint's second difference this many robust standard deviations (1.4826 x the median absolute
 #: deviation, per joint over the take) above its median can be a spike.
@@ -69,10 +70,8 @@ def bone_length_violations(
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) True where a joint's distance to its parent is off its rest length by more
     than ``tolerance`` (a fraction). The root, and bones with no rest length, are never flagged."""
-    out = np.zeros(joint_positions.shape[:2], dtype=bool)
-    for j, p in enumerate(parents):
-        if p < 0 or not np.isfinite(rest_lengths[j]) or rest_lengths[j] <= 0:
-            continue
-        length = np.linalg.norm(joint_positions[:, j] - joint_positions[:, p], axis=-1)
-        out[:, j] = np.abs(length - rest_lengths[j]) > tolerance * rest_lengths[j]
-    return out
+    rest = np.asarray(rest_lengths, dtype=np.float64)
+    checked = (np.asarray(parents) >= 0) & np.isfinite(rest) & (np.nan_to_num(rest) > 0)
+    with np.errstate(invalid="ignore"):  # NaN positions or lengths are never violations
+        off = np.abs(bone_lengths(joint_positions, parents) - rest) > tolerance * np.where(checked, rest, 0.0)
+    return off & checked[None]

@@ -20,23 +20,9 @@ import pytest  # noqa: E402
 # isort: split
 import addon_utils  # noqa: E402  (Blender's own module, importable only after bpy)
 
-REPO = Path(__file__).resolve().parents[2]
-ADDON_MODULE = "bl_ext.user_default.eld_blender"
+from tools.dev_extension import ADDON_MODULE, install_development_extension  # noqa: E402
 
-
-def _install_development_extension() -> Path:
-    target = _USER / "extensions" / "user_default" / "eld_blender"
-    if target.exists():
-        shutil.rmtree(target)
-    target.mkdir(parents=True)
-    for entry in (REPO / "eld_blender").iterdir():
-        if entry.name != "__pycache__":
-            (target / entry.name).symlink_to(entry)
-    (target / "blender_manifest.toml").symlink_to(REPO / "blender_manifest.toml")
-    return target
-
-
-_install_development_extension()
+install_development_extension(_USER)
 
 
 def enable_addon():

@@ -70,6 +70,4 @@ def same_keys(a: dict, b: dict) -> bool:
 
 def model_positions_in_blender(obj, frames) -> np.ndarray:
     """(frames, 22, 3) the CMU model joints as Blender evaluates them, in BVH axes (Y up), cm."""
-    heads, tails = addon("blender_io").evaluated_joint_heads_tails(obj, frames)
-    resolved = CMU_BVH_JOINT_MAP.resolve([b.name for b in obj.pose.bones])
-    return resolved.gather(heads, tails) @ Z_UP_TO_Y_UP.T
+    return addon("blender_io").evaluated_model_joints(obj, frames, CMU_BVH_JOINT_MAP) @ Z_UP_TO_Y_UP.T

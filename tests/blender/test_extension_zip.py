@@ -9,10 +9,7 @@ from pathlib import Path
 
 import bpy
 
-from .takes import REPO
-
-sys.path.insert(0, str(REPO / "tools"))
-import build_extension  # noqa: E402
+from tools import build_extension
 
 
 def _environment_without_onnxruntime(root: Path) -> Path:

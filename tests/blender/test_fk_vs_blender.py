@@ -1,8 +1,5 @@
 """Our BVH reader and forward kinematics against Blender's own BVH importer, on real takes."""
 
-import gzip
-import shutil
-
 import bpy
 import numpy as np
 import pytest
@@ -10,23 +7,15 @@ import pytest
 from eld_blender.core.bvh import read_bvh
 from eld_blender.core.skeleton import forward_kinematics, local_transforms, tail_positions
 
+from .takes import import_bvh
+
 # Blender's importer turns BVH (Y up) into Blender's Z up: (x, y, z) -> (x, -z, y)
 BVH_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
-def _import(path, tmp_path):
-    src = path
-    if path.name.endswith(".gz"):  # Blender's importer reads plain text only
-        src = tmp_path / path.name[:-3]
-        with gzip.open(path, "rb") as fin, open(src, "wb") as fout:
-            shutil.copyfileobj(fin, fout)
-    bpy.ops.import_anim.bvh(filepath=str(src), update_scene_fps=True, update_scene_duration=True)
-    return bpy.context.object
-
-
 @pytest.mark.parametrize("take", ["02_01.bvh", "135_martial-acrnn04.bvh.gz", "05_06.bvh.gz"])
 def test_joint_positions_match_blenders_bvh_importer(blender, cmu_dir, tmp_path, take):
-    armature = _import(cmu_dir / take, tmp_path)
+    armature = import_bvh(cmu_dir / take, tmp_path)
     motion = read_bvh(cmu_dir / take)
     translations, rotations = local_transforms(motion)
     positions, world_rot = forward_kinematics(motion.skeleton, rotations, translations)
