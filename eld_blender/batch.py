@@ -147,18 +147,14 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
     from .core.bvh import read_bvh, write_bvh
     from .core.cleanup import CleanupOptions, analyse_take, clean_take
     from .core.geometry import motion_from_pose
+    from .core.jointmaps import joint_map_from_names, require_enough_joints
     from .core.skeleton import local_transforms
-    from .denoise import MIN_MAPPED_JOINTS, joint_map_from_names
     from .inference import load_model
 
     motion = read_bvh(path)
     skeleton = motion.skeleton
-    resolved = joint_map_from_names(list(skeleton.joint_names), options.joint_map).resolve(skeleton.joint_names)
-    if int(resolved.mapped.sum()) < MIN_MAPPED_JOINTS or not resolved.mapped[0]:
-        raise ValueError(
-            f"only {int(resolved.mapped.sum())} of 22 model joints map onto this skeleton's joints "
-            f"(missing: {', '.join(resolved.missing)}); choose --joint-map"
-        )
+    resolved = joint_map_from_names(skeleton.joint_names, options.joint_map).resolve(skeleton.joint_names)
+    require_enough_joints(resolved, path.name)  # the BVH path is pure numpy: no bpy in this process
     frames = options.custom_range()
     first, last = (1, motion.n_frames) if frames is None else frames  # Blender's numbering: file frame 0 is 1
     if not (1 <= first <= last <= motion.n_frames):

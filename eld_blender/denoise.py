@@ -10,18 +10,17 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
 from . import blender_io
 from .core.cleanup import CleanupError, CleanupOptions, clean_take
-from .core.jointmaps import PRESETS, auto_joint_map, preset_for_bones
-from .core.jointset import MODEL_JOINTS, BonePoint, JointMap
+from .core.jointmaps import JointMapError, joint_map_from_names, require_enough_joints
+from .core.jointset import BonePoint, JointMap, ResolvedJointMap
 from .inference import ModelError, load_model
 
-#: Fewer mapped model joints than this and the model has too little to go on.
-MIN_MAPPED_JOINTS = 12
 #: Fewer frames than this and there is no motion to clean.
 MIN_FRAMES = 3
 RANGE_MODES = ("ACTION", "SCENE", "CUSTOM")
@@ -34,15 +33,6 @@ class DenoiseError(RuntimeError):
     """Why a denoise could not run; the action is unchanged."""
 
 
-def joint_map_from_names(names: list[str], preset: str = "AUTO") -> JointMap:
-    """A preset's joint map ("AUTO": the best one) spelled with these bone names."""
-    if preset == "AUTO":
-        return auto_joint_map(names)
-    if preset not in PRESETS:
-        raise DenoiseError(f"unknown joint-map preset {preset!r}; choose AUTO or one of {', '.join(PRESETS)}")
-    return preset_for_bones(PRESETS[preset], names)
-
-
 def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
     """The joint map an armature uses: "AUTO" (best preset), a preset name, or "CUSTOM" (stored on it)."""
     if preset == "CUSTOM":
@@ -51,7 +41,10 @@ def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
             raise DenoiseError("the armature has no custom joint map: fill it from a preset first")
         points = {i.joint: BonePoint(i.bone, "tail" if i.use_tail else "head") for i in items if i.bone}
         return JointMap(points, name="custom")
-    return joint_map_from_names([b.name for b in obj.data.bones], preset)
+    try:
+        return joint_map_from_names([b.name for b in obj.data.bones], preset)
+    except JointMapError as exc:
+        raise DenoiseError(str(exc)) from exc
 
 
 def selected_bone_names(obj: bpy.types.Object) -> set[str]:
@@ -69,6 +62,44 @@ def model_path(model: str, custom_model_path: str = "") -> str:
     return model
 
 
+@dataclass
+class _Prepared:
+    first: int
+    last: int
+    rig: blender_io.Rig
+    resolved: ResolvedJointMap
+    take: blender_io.Take
+    denoiser: object
+
+
+def _prepare(obj, *, model, custom_model_path, threads, frame_range, frame_start, frame_end, joint_map,
+             force_evaluated=False) -> _Prepared:  # fmt: skip
+    """Checks and reads shared by the denoise and the analysis: the range, the map, the take, the model."""
+    if obj is None or obj.type != "ARMATURE":
+        raise DenoiseError("select an armature (it is not the active object)")
+    if obj.animation_data is None or obj.animation_data.action is None:
+        raise DenoiseError(f"armature {obj.name!r} has no action to denoise")
+    if frame_range not in RANGE_MODES:
+        raise DenoiseError(f"frame range must be one of {RANGE_MODES}")
+    first, last = blender_io.frame_range(obj, frame_range, (frame_start, frame_end))
+    if last - first + 1 < MIN_FRAMES:
+        raise DenoiseError(f"the range {first}-{last} has fewer than {MIN_FRAMES} frames: nothing to clean")
+    rig = blender_io.armature_rig(obj)
+    try:
+        resolved = joint_map_for(obj, joint_map).resolve(rig.bone_names)
+        require_enough_joints(resolved, obj.name)
+    except JointMapError as exc:
+        raise DenoiseError(str(exc)) from exc
+    take = blender_io.read_take(obj, first, last, force_evaluated=force_evaluated)
+    denoiser = load_model(model_path(model, custom_model_path), threads)
+    return _Prepared(first, last, rig, resolved, take, denoiser)
+
+
+def _fps() -> float:
+    render = bpy.context.scene.render
+    return render.fps / render.fps_base
+
+
 def denoise_armature(
     obj: bpy.types.Object,
     *,
@@ -84,7 +115,6 @@ def denoise_armature(
     enforce_bone_lengths: bool = True,
     keep_original: bool = True,
     joint_map: str = "AUTO",
-    dry_run: bool = False,
     force_evaluated: bool = False,
     report: Callable[[set, str], None] | None = None,
     progress: Callable[[str, float], None] | None = None,
@@ -105,30 +135,17 @@ def denoise_armature(
         progress(name, fraction)
 
     try:
-        if obj is None or obj.type != "ARMATURE":
-            raise DenoiseError("select an armature (it is not the active object)")
-        if obj.animation_data is None or obj.animation_data.action is None:
-            raise DenoiseError(f"armature {obj.name!r} has no action to denoise")
-        if frame_range not in RANGE_MODES:
-            raise DenoiseError(f"frame range must be one of {RANGE_MODES}")
-        if not dry_run:
+        if obj is not None and obj.animation_data is not None and obj.animation_data.action is not None:
             blender_io.check_writable(obj)
-        first, last = blender_io.frame_range(obj, frame_range, (frame_start, frame_end))
-        if last - first + 1 < MIN_FRAMES:
-            raise DenoiseError(f"the range {first}-{last} has fewer than {MIN_FRAMES} frames: nothing to clean")
-        rig = blender_io.armature_rig(obj)
-        resolved = joint_map_for(obj, joint_map).resolve(rig.bone_names)
-        mapped = int(resolved.mapped.sum())
-        if mapped < MIN_MAPPED_JOINTS or not resolved.mapped[0]:
-            raise DenoiseError(
-                f"only {mapped} of the model's {len(MODEL_JOINTS)} joints are mapped to bones of {obj.name!r} "
-                f"(missing: {', '.join(resolved.missing)}); choose a joint-map preset or edit the custom map"
-            )
         progress("read", 0.0)
-        take = blender_io.read_take(obj, first, last, force_evaluated=force_evaluated)
+        ready = _prepare(
+            obj, model=model, custom_model_path=custom_model_path, threads=threads, frame_range=frame_range,
+            frame_start=frame_start, frame_end=frame_end, joint_map=joint_map, force_evaluated=force_evaluated,
+        )  # fmt: skip
         stage("read", 0.2)
+        rig, resolved, take = ready.rig, ready.resolved, ready.take
         blocking = [r for r in take.reasons if r.startswith(WRITE_BLOCKERS)]
-        if blocking and not dry_run:
+        if blocking:
             raise DenoiseError(
                 f"{'; '.join(blocking)}: Blender would change the written keys again through these. Bake "
                 "the action (Pose > Animation > Bake Action, visual keying), or disable or clear them first"
@@ -139,8 +156,6 @@ def denoise_armature(
             bones = [k for k in bones if rig.bone_names[k] in chosen]
             if not bones:
                 raise DenoiseError("no mapped bone is selected (turn off Selected Bones Only, or select bones)")
-        denoiser = load_model(model_path(model, custom_model_path), threads)
-        missing_keys = take.missing_joints(resolved)
 
         def cleanup_progress(name: str) -> None:
             fractions = {"detect": 0.25, "infer": 0.6, "enforce": 0.65, "solve": 0.85, "measure": 0.9}
@@ -151,40 +166,32 @@ def denoise_armature(
             take.rotations,
             take.translations,
             resolved,
-            denoiser,
+            ready.denoiser,
             CleanupOptions(strength=strength, fill_gaps=fill_gaps, enforce_bone_lengths=enforce_bone_lengths),
             root_matrix=take.root_matrix,
-            missing_keys=missing_keys,
+            missing_keys=take.missing_joints(resolved),
             progress=cleanup_progress,
-            first_frame=first,
+            first_frame=ready.first,
             free_joints=set(bones) if only_selected else None,
         )
         clock[0] = time.perf_counter()
         if results is not None:
             results.append(result)
-        for name, seconds in result.summary.pop("seconds").items():
-            timings[name] = seconds
+        timings.update(result.summary.pop("seconds"))
         summary = dict(result.summary)
         summary.update(
             armature=obj.name,
             action=obj.animation_data.action.name,
-            frame_start=first,
-            frame_end=last,
-            fps=bpy.context.scene.render.fps / bpy.context.scene.render.fps_base,
+            frame_start=ready.first,
+            frame_end=ready.last,
+            fps=_fps(),
             read_path=take.path,
-            model=f"{denoiser.name} {denoiser.version}",
+            model=f"{ready.denoiser.name} {ready.denoiser.version}",
             joint_map=joint_map,
         )
-        if dry_run:
-            summary["seconds"] = time.perf_counter() - started
-            summary["timings"] = timings
-            return summary
 
         write_location = [k for k in bones if rig.skeleton.parents[k] < 0]
-        try:
-            plans = blender_io.plan_write(obj, take, result.rotations, result.translations, bones, write_location)
-        except blender_io.ReadError as exc:
-            raise DenoiseError(str(exc)) from exc
+        plans = blender_io.plan_write(obj, take, result.rotations, result.translations, bones, write_location)
         stage("plan", 0.95)
 
         action = obj.animation_data.action
@@ -228,22 +235,19 @@ def analyse_armature(
     """What a denoise would find (jitter, gaps, spikes per mapped bone), changing nothing."""
     from .core.cleanup import analyse_take
 
-    if obj is None or obj.type != "ARMATURE" or obj.animation_data is None or obj.animation_data.action is None:
-        raise DenoiseError("select an armature with an action")
     try:
-        first, last = blender_io.frame_range(obj, frame_range, (frame_start, frame_end))
-        rig = blender_io.armature_rig(obj)
-        resolved = joint_map_for(obj, joint_map).resolve(rig.bone_names)
-        take = blender_io.read_take(obj, first, last)
-        denoiser = load_model(model_path(model, custom_model_path), threads)
+        ready = _prepare(
+            obj, model=model, custom_model_path=custom_model_path, threads=threads, frame_range=frame_range,
+            frame_start=frame_start, frame_end=frame_end, joint_map=joint_map,
+        )  # fmt: skip
     except (blender_io.ReadError, ModelError) as exc:
         raise DenoiseError(str(exc)) from exc
+    rig, take = ready.rig, ready.take
     found = analyse_take(
-        rig.skeleton, take.rotations, take.translations, resolved, denoiser.body_scale, take.root_matrix,
-        take.missing_joints(resolved), rig.bone_names,
+        rig.skeleton, take.rotations, take.translations, ready.resolved, ready.denoiser.body_scale,
+        take.root_matrix, take.missing_joints(ready.resolved), rig.bone_names,
     )  # fmt: skip
-    scene = bpy.context.scene
-    found.update(armature=obj.name, fps=scene.render.fps / scene.render.fps_base, read_path=take.path)
+    found.update(armature=obj.name, fps=_fps(), read_path=take.path)
     return found
 
 

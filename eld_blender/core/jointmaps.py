@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import re
 
-from .jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS, BonePoint, JointMap
+from .jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS, BonePoint, JointMap, ResolvedJointMap
 
 
 def _sided(table: dict[str, tuple[str, str]], left: str, right: str) -> dict[str, tuple[str, str]]:
@@ -82,30 +82,26 @@ SMPL_JOINT_MAP = _preset(
 #: Unreal Engine mannequin naming (also used by many game rigs and retargeting tools).
 UNREAL_JOINT_MAP = _preset(
     "unreal",
-    {
-        **{
+    _sided(
+        {
             "hip": ("pelvis", "head"),
             "abdomen": ("spine_02", "head"),
             "chest": ("spine_03", "head"),
             "neck": ("neck_01", "head"),
             "head": ("head", "head"),
             "head_end": ("head", "tail"),
+            "Shldr": ("upperarm_{s}", "head"),
+            "ForeArm": ("lowerarm_{s}", "head"),
+            "Hand": ("hand_{s}", "head"),
+            "Hand_end": ("middle_01_{s}", "head"),
+            "Thigh": ("thigh_{s}", "head"),
+            "Shin": ("calf_{s}", "head"),
+            "Foot": ("foot_{s}", "head"),
+            "Foot_end": ("ball_{s}", "head"),
         },
-        **{
-            f"{side}{joint}": (bone.format(s=suffix), end)
-            for side, suffix in (("r", "r"), ("l", "l"))
-            for joint, (bone, end) in {
-                "Shldr": ("upperarm_{s}", "head"),
-                "ForeArm": ("lowerarm_{s}", "head"),
-                "Hand": ("hand_{s}", "head"),
-                "Hand_end": ("middle_01_{s}", "head"),
-                "Thigh": ("thigh_{s}", "head"),
-                "Shin": ("calf_{s}", "head"),
-                "Foot": ("foot_{s}", "head"),
-                "Foot_end": ("ball_{s}", "head"),
-            }.items()
-        },
-    },
+        left="l",
+        right="r",
+    ),
 )
 
 PRESETS: dict[str, JointMap] = {
@@ -141,3 +137,30 @@ def auto_joint_map(bone_names: list[str] | tuple[str, ...]) -> JointMap:
         if best is None or len(candidate.points) > len(best.points):
             best = candidate
     return best
+
+
+#: Fewer mapped model joints than this and the model has too little to go on.
+MIN_MAPPED_JOINTS = 12
+
+
+class JointMapError(ValueError):
+    """No usable joint map: an unknown preset, or too few model joints found on the rig."""
+
+
+def joint_map_from_names(names: list[str] | tuple[str, ...], preset: str = "AUTO") -> JointMap:
+    """A preset's joint map ("AUTO": the best one) spelled with these bone names."""
+    if preset == "AUTO":
+        return auto_joint_map(names)
+    if preset not in PRESETS:
+        raise JointMapError(f"unknown joint-map preset {preset!r}; choose AUTO or one of {', '.join(PRESETS)}")
+    return preset_for_bones(PRESETS[preset], names)
+
+
+def require_enough_joints(resolved: ResolvedJointMap, rig_name: str) -> None:
+    """Raise :class:`JointMapError` unless the hips and at least :data:`MIN_MAPPED_JOINTS` are mapped."""
+    mapped = int(resolved.mapped.sum())
+    if mapped < MIN_MAPPED_JOINTS or not resolved.mapped[0]:
+        raise JointMapError(
+            f"only {mapped} of the model's {len(MODEL_JOINTS)} joints are mapped to bones of {rig_name!r} "
+            f"(missing: {', '.join(resolved.missing)}); choose a joint-map preset or edit the custom map"
+        )
