@@ -41,6 +41,7 @@ import subprocess
 import threading
 import time
 import traceback
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -134,13 +135,25 @@ def find_inputs(inputs: list[str], recursive: bool) -> list[tuple[Path, Path]]:
 # --- one file ------------------------------------------------------------------------------------
 
 
-def _partial(target: Path) -> Path:
-    """A temporary name beside ``target`` with its suffix (exporters check it)."""
-    return target.with_name(f".{target.stem}.partial-{os.getpid()}{target.suffix}")
+@contextmanager
+def _written_atomically(target: Path):
+    """Yields a temporary name beside ``target`` (with its suffix: exporters check it) to write to;
+    renamed onto ``target`` when the block succeeds, removed when it does not."""
+    partial = target.with_name(f".{target.stem}.partial-{os.getpid()}{target.suffix}")
+    try:
+        yield partial
+        os.replace(partial, target)
+    finally:
+        partial.unlink(missing_ok=True)
 
 
-def _publish(partial: Path, target: Path) -> None:
-    os.replace(partial, target)
+def _plot(target: Path, result) -> None:
+    """The before/after picture of a cleanup result beside its output."""
+    from .core.cleanup import Z_UP_TO_Y_UP
+    from .plots import before_after_png
+
+    before, after = result.original_positions @ Z_UP_TO_Y_UP.T, result.cleaned_positions @ Z_UP_TO_Y_UP.T
+    before_after_png(before, after, target.with_suffix(target.suffix + ".png"))
 
 
 def process_bvh(path: Path, target: Path, options: Options) -> dict:
@@ -183,16 +196,10 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
     cleaned = type(motion)(skeleton, channels, motion.frame_time_s, motion.source)
     summary = result.summary
     summary.pop("seconds", None)
-    partial = _partial(target)
-    try:
+    with _written_atomically(target) as partial:
         write_bvh(cleaned, partial)
-        _publish(partial, target)
-    finally:
-        partial.unlink(missing_ok=True)
     if options.plots:
-        from .core.cleanup import Z_UP_TO_Y_UP
-
-        _plot(target, result.original_positions @ Z_UP_TO_Y_UP.T, result.cleaned_positions @ Z_UP_TO_Y_UP.T)
+        _plot(target, result)
     return {"armatures": [path.stem], "fps": motion.fps, **summary}
 
 
@@ -259,21 +266,33 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
             keep = suffix == ".blend"
             records.append(denoise_armature(obj, keep_original=keep, results=results, **options.denoise_keywords()))
     if not options.dry_run:
-        partial = _partial(target)
-        try:
+        with _written_atomically(target) as partial:
             if suffix == ".blend":
                 bpy.ops.wm.save_as_mainfile(filepath=str(partial), copy=True, compress=False)
             else:
                 bpy.ops.export_scene.fbx(filepath=str(partial), bake_anim=True, add_leaf_bones=False)
-            _publish(partial, target)
-        finally:
-            partial.unlink(missing_ok=True)
-        if options.plots:  # the first armature's joints, Y up as the model sees them
-            from .core.cleanup import Z_UP_TO_Y_UP
-
-            first = results[0]
-            _plot(target, first.original_positions @ Z_UP_TO_Y_UP.T, first.cleaned_positions @ Z_UP_TO_Y_UP.T)
+        if options.plots:  # the first armature's
+            _plot(target, results[0])
     return _merge(records, [o.name for o in armatures])
+
+
+COUNTS = ("frames", "gaps_filled", "spikes_filled", "gaps_found", "spikes_found")
+PER_FRAME = ("mean_correction_cm", "bone_length_error_before_cm", "bone_length_error_after_cm")
+
+
+def _aggregate(records: list[dict]) -> dict:
+    """Counts summed, per-frame means weighted by frames, the largest correction: over ``records``."""
+    out = {}
+    for key in COUNTS:
+        if any(key in r for r in records):
+            out[key] = int(sum(r.get(key, 0) for r in records))
+    weights = [r.get("frames", 0) for r in records]
+    for key in PER_FRAME:
+        if records and all(key in r for r in records) and sum(weights):
+            out[key] = float(np.average([r[key] for r in records], weights=weights))
+    if any("max_correction_cm" in r for r in records):
+        out["max_correction_cm"] = float(max(r.get("max_correction_cm", 0.0) for r in records))
+    return out
 
 
 def _merge(records: list[dict], names: list[str]) -> dict:
@@ -283,25 +302,11 @@ def _merge(records: list[dict], names: list[str]) -> dict:
     for key in ("fps", "joints_mapped", "read_path"):
         if key in first:
             out[key] = first[key]
-    for key in ("frames", "gaps_filled", "spikes_filled", "gaps_found", "spikes_found"):
-        if key in first:
-            out[key] = int(sum(r[key] for r in records))
-    if "mean_correction_cm" in first:
-        weights = np.array([r["frames"] for r in records], dtype=float)
-        out["mean_correction_cm"] = float(np.average([r["mean_correction_cm"] for r in records], weights=weights))
-        out["max_correction_cm"] = float(max(r["max_correction_cm"] for r in records))
-        for key in ("bone_length_error_before_cm", "bone_length_error_after_cm"):
-            out[key] = float(np.average([r[key] for r in records], weights=weights))
+    out.update(_aggregate(records))
     if "joints" in first:
         per_name = {n: r["joints"] for n, r in zip(names, records, strict=True)}
         out["joints"] = first["joints"] if len(records) == 1 else per_name
     return out
-
-
-def _plot(target: Path, before, after) -> None:
-    from .plots import before_after_png
-
-    before_after_png(before, after, target.with_suffix(target.suffix + ".png"), title=target.name)
 
 
 def process_file(path: Path, target: Path, options: Options, skip_existing: bool = False) -> dict:
@@ -494,15 +499,8 @@ def totals(records: list[dict]) -> dict:
     out = {"files": len(records)}
     for status in ("ok", "failed", "skipped"):
         out[status] = sum(r["status"] == status for r in records)
-    done = [r for r in records if r["status"] == "ok"]
-    out["frames"] = int(sum(r.get("frames", 0) for r in done))
-    for key in ("gaps_filled", "spikes_filled", "gaps_found", "spikes_found"):
-        if any(key in r for r in done):
-            out[key] = int(sum(r.get(key, 0) for r in done))
-    if any("mean_correction_cm" in r for r in done):
-        weights = [r["frames"] for r in done]
-        out["mean_correction_cm"] = float(np.average([r["mean_correction_cm"] for r in done], weights=weights))
-        out["max_correction_cm"] = float(max(r["max_correction_cm"] for r in done))
+    out["frames"] = 0
+    out.update(_aggregate([r for r in records if r["status"] == "ok"]))
     out["seconds"] = round(sum(r["seconds"] for r in records), 3)
     return out
 

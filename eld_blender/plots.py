@@ -37,7 +37,7 @@ def band_curves(before: npt.NDArray, after: npt.NDArray, joint: str):
     return curves, view
 
 
-def before_after_png(before: npt.NDArray, after: npt.NDArray, path, title: str = "") -> None:
+def before_after_png(before: npt.NDArray, after: npt.NDArray, path) -> None:
     """(frames, 22, 3) Y-up model joints before and after -> a PNG of three bands."""
     from .overlay import render_pixels, save_png
 
