@@ -33,6 +33,7 @@ from eld_blender.core.jointset import (
     LEFT_KNEE,
     MODEL_JOINTS,
     MODEL_PARENTS,
+    motion_model_positions,
     rest_model_positions,
     skeleton_model_positions,
 )
@@ -119,11 +120,6 @@ def rigged_case(path: str | os.PathLike, protocol: Protocol, seed: int | None = 
     noisy_motion = motion_from_pose(clean, *solve_pose(clean.skeleton, rotations, translations, held, resolved))
     rest = rest_bone_lengths(rest_model_positions(clean.skeleton, CMU_BVH_JOINT_MAP))
     return RiggedCase(clean, noisy_motion, truth, missing, rest)
-
-
-def motion_model_positions(motion: Motion) -> np.ndarray:
-    translations, rotations = local_transforms(motion)
-    return skeleton_model_positions(motion.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
 
 
 def clean_rigged(case: RiggedCase, denoiser) -> np.ndarray:

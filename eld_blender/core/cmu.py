@@ -18,8 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .bvh import read_bvh
-from .jointset import CMU_BVH_JOINT_MAP, JointMap, skeleton_model_positions
-from .skeleton import local_transforms
+from .jointset import CMU_BVH_JOINT_MAP, JointMap, motion_model_positions
 
 
 @dataclass(frozen=True)
@@ -52,5 +51,4 @@ def take_model_positions(
     """Model-joint world positions (frames, 22, 3) in cm of a CMU BVH take, and its fps, without
     the lead-in frames (see the module docstring)."""
     motion = read_bvh(path).frames(lead_in_frames)
-    translations, rotations = local_transforms(motion)
-    return skeleton_model_positions(motion.skeleton, rotations, translations, joint_map), motion.fps
+    return motion_model_positions(motion, joint_map), motion.fps

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .skeleton import Skeleton, forward_kinematics, tail_positions
+from .skeleton import Motion, Skeleton, forward_kinematics, local_transforms, tail_positions
 
 # name, parent (within the model set), the CMU BVH bone point, the ASF bone point
 _JOINT_TABLE = (
@@ -167,3 +167,9 @@ def rest_model_positions(skeleton: Skeleton, joint_map: JointMap) -> npt.NDArray
     """Model-joint positions (22, 3) in the skeleton's rest pose."""
     eye = np.broadcast_to(np.eye(3), (1, skeleton.n_joints, 3, 3))
     return skeleton_model_positions(skeleton, eye, None, joint_map)[0]
+
+
+def motion_model_positions(motion: Motion, joint_map: JointMap = CMU_BVH_JOINT_MAP) -> npt.NDArray[np.float64]:
+    """Model-joint world positions (frames, 22, 3) of a BVH/AMC take, in its own axes and units."""
+    translations, rotations = local_transforms(motion)
+    return skeleton_model_positions(motion.skeleton, rotations, translations, joint_map)

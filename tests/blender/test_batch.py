@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from eld_blender.core.bvh import read_bvh
-from model_export.evaluate import motion_model_positions
+from eld_blender.core.jointset import motion_model_positions
 
 from .takes import REPO, import_bvh, keys_snapshot
 
