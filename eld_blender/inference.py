@@ -104,10 +104,15 @@ def _load(path: str, mtime: float, threads: int) -> Denoiser:
     return Denoiser(path, meta.get("eld.name", "?"), meta.get("eld.version", "?"), settings, meta, session)
 
 
+def model_file(path_or_name: str) -> str:
+    """The .onnx file of a shipped model name (``eld``, ``eld_paper``) or of a path, absolute."""
+    path = shipped_model_path(path_or_name) if path_or_name in SHIPPED_MODELS else path_or_name
+    return os.path.abspath(os.path.expanduser(path))
+
+
 def load_model(path_or_name: str, threads: int = 0) -> Denoiser:
     """Load (or reuse) a model: a shipped name (``eld``, ``eld_paper``) or a path to an .onnx file."""
-    path = shipped_model_path(path_or_name) if path_or_name in SHIPPED_MODELS else path_or_name
-    path = os.path.abspath(os.path.expanduser(path))
+    path = model_file(path_or_name)
     if not os.path.isfile(path):
         raise ModelError(f"model file not found: {path}")
     return _load(path, os.path.getmtime(path), int(threads))

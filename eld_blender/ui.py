@@ -29,9 +29,9 @@ def _model_text(path: str, threads: int) -> tuple[str, str]:
     so a redraw never loads a model twice (the session itself is shared with the operator)."""
     import os
 
-    from .inference import ModelError, load_model, shipped_model_path
+    from .inference import ModelError, load_model, model_file
 
-    file = shipped_model_path(path) if path in ("eld", "eld_paper") else path
+    file = model_file(path)
     try:
         key = (file, os.path.getmtime(file), threads)
     except OSError:
