@@ -3,6 +3,10 @@
 onnxruntime is imported lazily (only when a model is loaded), sessions are cached per model file
 and thread count, and everything the pipeline needs (joint set, window, normalisation, fill mode)
 is read from the model's own metadata.
+
+Threads: each session runs single-threaded, and batches of windows go to it from several threads
+at once. The recurrent layers split badly over cores inside one run (two threads: 1.25x one),
+while two runs side by side come close to 2x.
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ class Denoiser:
     settings: PipelineSettings
     metadata: dict[str, str] = field(repr=False)
     _session: object = field(repr=False)
+    threads: int = 1  # batches of windows run side by side (0: one per core)
 
     def run_windows(self, windows: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
         return self._session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(windows, dtype=np.float32)})[0]
@@ -59,7 +64,9 @@ class Denoiser:
     ) -> npt.NDArray[np.float64]:
         """Cleaned positions: windowed inference, then (optionally) rest bone lengths enforced."""
         scale = self.body_scale(rest_lengths_cm)
-        cleaned = denoise_positions(joint_positions, missing_mask, self.run_windows, self.settings, scale)
+        cleaned = denoise_positions(
+            joint_positions, missing_mask, self.run_windows, self.settings, scale, threads=self.threads
+        )
         if enforce_bone_lengths and rest_lengths_cm is not None:
             cleaned = project_bone_lengths(cleaned, np.asarray(rest_lengths_cm))
         return cleaned
@@ -86,9 +93,8 @@ def _load(path: str, mtime: float, threads: int) -> Denoiser:
     except ImportError as exc:  # the extension carries its own wheels; this means a broken install
         raise ModelError(f"onnxruntime is not available: {exc}") from exc
     options = ort.SessionOptions()
-    if threads > 0:
-        options.intra_op_num_threads = threads
-        options.inter_op_num_threads = 1
+    options.intra_op_num_threads = 1  # the threads run whole batches side by side (see the top)
+    options.inter_op_num_threads = 1
     try:
         session = ort.InferenceSession(path, sess_options=options, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own exception types for corrupt files
@@ -101,7 +107,7 @@ def _load(path: str, mtime: float, threads: int) -> Denoiser:
         3 * len(settings.joint_names) + (len(settings.joint_names) if settings.mask_input else 0),
     ]:
         raise ModelError(f"{os.path.basename(path)} has unexpected inputs {[(i.name, i.shape) for i in inputs]}")
-    return Denoiser(path, meta.get("eld.name", "?"), meta.get("eld.version", "?"), settings, meta, session)
+    return Denoiser(path, meta.get("eld.name", "?"), meta.get("eld.version", "?"), settings, meta, session, threads)
 
 
 def model_file(path_or_name: str) -> str:

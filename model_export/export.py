@@ -19,22 +19,24 @@ import onnx
 import onnxruntime as ort
 import torch
 
-from .model import ELDConfig, build
+from .model import ELDConfig, build, load_weights
 
 INPUT_NAME, OUTPUT_NAME = "motion", "denoised"
 PARITY_BATCHES = (1, 2, 37)
-#: Inference windows start every 80 frames (40 frames of cross-fade between 120-frame windows).
-#: Measured on the test subjects' takes: RMSE within 0.6% of a 60-frame hop under SNR 10/20 dB,
-#: 1 cm jitter and 60-frame gaps, with 25% fewer windows to run; a 120-frame hop (no overlap) is 7%
-#: worse at SNR 10 dB. Training samples its windows independently of this.
-INFERENCE_HOP = 80
+#: Inference windows start every 100 frames (20 frames of cross-fade between 120-frame windows).
+#: Measured on the validation subjects' takes (09, 12): RMSE within 0.4% of an 80-frame hop under
+#: every protocol (SNR 10/20 dB, gaps, 1 cm jitter, spikes, occlusion; 0.1% or better but at
+#: SNR 10 dB), with 20% fewer windows to run; a 110-frame hop is 1% worse at SNR 10 dB. (Earlier, on
+#: the test subjects: 80 within 0.6% of 60, and a 120-frame hop, no overlap, 7% worse at SNR 10 dB.)
+#: Training samples its windows independently of this.
+INFERENCE_HOP = 100
 PARITY_ATOL = 1e-4
 
 
 def load_checkpoint(path: str) -> tuple[torch.nn.Module, dict]:
     checkpoint = torch.load(path, map_location="cpu", weights_only=False)
     model = build(ELDConfig.from_dict(checkpoint["model_args"]))
-    model.load_state_dict(checkpoint["state_dict"])
+    load_weights(model, checkpoint["state_dict"])
     model.eval()
     return model, checkpoint
 

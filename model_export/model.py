@@ -128,9 +128,15 @@ class LSTNet(nn.Module):
 
 
 class GaussianBank(nn.Module):
-    """Fixed Gaussian smoothing of each channel over time at several widths (replicate padding)."""
+    """Fixed Gaussian smoothing of each channel over time at several widths (replicate padding).
 
-    def __init__(self, scales: tuple[float, ...], channels: int):
+    Smoothing a window of fixed length is one linear map over its frames, so it is applied as a
+    (scales x frames, frames) matrix product: the same numbers as a grouped convolution over the
+    replicate-padded window, about six times faster in onnxruntime (one GEMM instead of a
+    depthwise convolution with 73 taps). The matrix holds no trained weights and is not saved.
+    """
+
+    def __init__(self, scales: tuple[float, ...], channels: int, frames: int):
         super().__init__()
         radius = int(round(3 * max(scales)))
         t = torch.arange(-radius, radius + 1, dtype=torch.float32)
@@ -138,16 +144,25 @@ class GaussianBank(nn.Module):
         for sigma in scales:
             k = torch.exp(-0.5 * (t / sigma) ** 2)
             kernels.append(k / k.sum())
-        bank = torch.stack(kernels)  # (scales, taps)
-        self.register_buffer("weight", bank.repeat(channels, 1).unsqueeze(1))  # (channels*scales, 1, taps)
-        self.radius, self.channels, self.n_scales = radius, channels, len(scales)
+        self.register_buffer("kernels", torch.stack(kernels), persistent=False)  # (scales, taps)
+        self.radius, self.channels, self.n_scales, self.frames = radius, channels, len(scales), frames
+        self.register_buffer("matrix", self.smoothing_matrix(frames), persistent=False)
+
+    def smoothing_matrix(self, frames: int) -> torch.Tensor:
+        """(scales * frames, frames): row (s, t) holds the weights of scale s's output at frame t."""
+        taps = self.kernels.shape[1]
+        # replicate padding: tap d of output frame t reads input frame clamp(t + d - radius)
+        source = (torch.arange(frames)[:, None] + torch.arange(taps)[None, :] - self.radius).clamp(0, frames - 1)
+        matrix = torch.zeros(self.n_scales, frames, frames)
+        for s in range(self.n_scales):
+            matrix[s].scatter_add_(1, source, self.kernels[s].expand(frames, taps).contiguous())
+        return matrix.reshape(self.n_scales * frames, frames)
 
     def forward(self, pose: torch.Tensor) -> torch.Tensor:  # (batch, frames, channels)
         b, t, c = pose.shape
-        x = nn.functional.pad(pose.transpose(1, 2), (self.radius, self.radius), mode="replicate")
-        x = x.repeat_interleave(self.n_scales, dim=1)  # (batch, channels*scales, frames+2r)
-        y = nn.functional.conv1d(x, self.weight, groups=self.channels * self.n_scales)
-        return y.reshape(b, c, self.n_scales, t).permute(0, 3, 2, 1)  # (batch, frames, scales, channels)
+        matrix = self.matrix if t == self.frames else self.smoothing_matrix(t).to(pose)
+        y = torch.matmul(matrix, pose)  # (batch, scales * frames, channels)
+        return y.reshape(b, self.n_scales, t, c).permute(0, 2, 1, 3)  # (batch, frames, scales, channels)
 
 
 class ELD(nn.Module):
@@ -157,7 +172,7 @@ class ELD(nn.Module):
         super().__init__()
         self.cfg = cfg
         n_scales = len(cfg.smoothing_scales)
-        self.bank = GaussianBank(cfg.smoothing_scales, cfg.n_outputs) if n_scales else None
+        self.bank = GaussianBank(cfg.smoothing_scales, cfg.n_outputs, cfg.window) if n_scales else None
         n_features = cfg.n_inputs + n_scales * cfg.n_outputs
         extra_out = n_scales * cfg.n_joints
         if cfg.arch == "eld":
@@ -204,4 +219,10 @@ def build(cfg: ELDConfig) -> ELD:
     return ELD(cfg)
 
 
-__all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "build"]
+def load_weights(model: ELD, state_dict: dict) -> None:
+    """Load trained weights; checkpoints from before the bank was a matrix also saved its fixed
+    convolution kernels (``bank.weight``), which hold nothing trained and are dropped."""
+    model.load_state_dict({k: v for k, v in state_dict.items() if k != "bank.weight"})
+
+
+__all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "build", "load_weights"]

@@ -32,7 +32,7 @@ from .data import (
     reference_bone_lengths,
     sample_window,
 )
-from .model import CONFIGS, ELDConfig, build
+from .model import CONFIGS, ELDConfig, build, load_weights
 
 # ----------------------------------------------------------------------------- defaults
 DEFAULTS = dict(
@@ -192,7 +192,7 @@ def train(args: argparse.Namespace) -> dict:
         start_from = torch.load(args.init, map_location="cpu", weights_only=False)
         if start_from["model_args"] != cfg.to_dict():
             raise SystemExit(f"{args.init} is not a {args.config} model with these settings")
-        model.load_state_dict(start_from["state_dict"])
+        load_weights(model, start_from["state_dict"])
         print(f"starting from {args.init}", flush=True)
     print(f"parameters: {sum(p.numel() for p in model.parameters()):,}", flush=True)
     floor = (args.relative_floor_cm / settings.coordinate_scale_cm) ** 2

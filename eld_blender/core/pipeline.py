@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from .blocks import frame_blocks, map_blocks
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from .normalize import DEFAULT_COORDINATE_SCALE_CM, ModelSpace
 from .windowing import blend_windows, split_windows
@@ -38,7 +39,7 @@ class PipelineSettings:
     """What a model expects of its input; stored in, and read back from, the model's metadata."""
 
     window: int = 120
-    hop: int = 80  # inference windows start every hop frames (see model_export/export.py)
+    hop: int = 100  # inference windows start every hop frames (see model_export/export.py)
     fps: float = 120.0
     coordinate_scale_cm: float = DEFAULT_COORDINATE_SCALE_CM
     fill: str = "zero"
@@ -127,7 +128,7 @@ def window_inputs(
     if settings.heading:
         yaws = np.array([heading_yaw(w) for w in windows])  # loops over windows; missing hips do not count
         turns = yaw_matrix(yaws)
-        windows = np.einsum("wab,wtjb->wtja", turns, windows)
+        windows = (windows.reshape(len(windows), -1, 3) @ np.swapaxes(turns, -1, -2)).reshape(windows.shape)
     else:
         turns = np.broadcast_to(np.eye(3), (len(windows), 3, 3)).copy()
     windows = np.where(np.isfinite(windows), windows, 0.0)  # "zero" fill: the paper's M ⊙ X
@@ -148,7 +149,7 @@ def window_outputs_to_positions(
     n_frames = len(frames.root)
     scale_cm = body_scale * settings.coordinate_scale_cm
     relative = np.asarray(outputs, dtype=np.float64).reshape(n_windows, window, -1, 3)
-    relative = np.einsum("wba,wtjb->wtja", frames.turns, relative)  # turn back (transpose)
+    relative = (relative.reshape(n_windows, -1, 3) @ frames.turns).reshape(relative.shape)  # turn back
     root = frames.root
     if settings.root_track:
         root_windows = relative[:, :, ROOT_JOINT] * scale_cm + frames.centres[:, None]
@@ -166,10 +167,12 @@ def denoise_positions(
     settings: PipelineSettings,
     body_scale: float = 1.0,
     batch_windows: int = 64,
+    threads: int = 1,
 ) -> npt.NDArray[np.float64]:
-    """The whole pipeline: ``run_model`` maps (batch, window, channels) float32 to (batch, window, 3J)."""
+    """The whole pipeline: ``run_model`` maps (batch, window, channels) float32 to (batch, window, 3J).
+    Batches of at most ``batch_windows`` windows go to ``run_model`` from up to ``threads`` threads
+    at once (0: one per core)."""
     inputs, frames = window_inputs(joint_positions, missing_mask, settings, body_scale)
-    outputs = np.concatenate(
-        [np.asarray(run_model(inputs[i : i + batch_windows])) for i in range(0, len(inputs), batch_windows)]
-    )
+    batches = frame_blocks(len(inputs), threads, most=batch_windows, fewest=1)
+    outputs = np.concatenate(map_blocks(lambda batch: np.asarray(run_model(inputs[batch])), batches, threads))
     return window_outputs_to_positions(outputs, frames, settings, body_scale)

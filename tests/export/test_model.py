@@ -2,7 +2,7 @@
 
 import torch
 
-from model_export.model import CONFIGS, ELDConfig, LSTNet, build
+from model_export.model import CONFIGS, ELDConfig, GaussianBank, LSTNet, build
 
 
 def test_eld_paper_has_the_papers_layers():
@@ -60,3 +60,23 @@ def test_skip_layer_runs_over_the_p_interleaved_phases_and_puts_them_back_in_ord
     assert echo.seen.shape == (2 * 5, 4, 4)  # batch x phases sequences of window/p steps
     torch.testing.assert_close(echo.seen[1], conv[0, 1::5])  # phase 1 of sample 0: frames 1, 6, 11, 16
     torch.testing.assert_close(out[..., 8:], conv)  # skip features back at their own frames
+
+
+def test_smoothing_bank_matrix_is_the_replicate_padded_gaussian_convolution():
+    """The bank's matrix product gives what smoothing each channel with each Gaussian over the
+    replicate-padded window gives, for the window it was built for and for any other length."""
+    scales = CONFIGS["eld"].smoothing_scales
+    bank = GaussianBank(scales, channels=6, frames=120)
+    torch.manual_seed(1)
+    for frames in (120, 50):
+        pose = torch.randn(3, frames, 6)
+        padded = torch.nn.functional.pad(pose.transpose(1, 2), (bank.radius, bank.radius), mode="replicate")
+        for s, sigma in enumerate(scales):
+            taps = torch.arange(-bank.radius, bank.radius + 1, dtype=torch.float32)
+            kernel = torch.exp(-0.5 * (taps / sigma) ** 2)
+            kernel = (kernel / kernel.sum()).expand(6, 1, -1)
+            expected = torch.nn.functional.conv1d(padded, kernel, groups=6).transpose(1, 2)
+            assert torch.allclose(bank(pose)[:, :, s], expected, atol=1e-6), (frames, sigma)
+    # a constant track stays constant at every scale (the weights of each output sum to one)
+    flat = torch.full((1, 120, 6), 2.5)
+    assert torch.allclose(bank(flat), torch.full((1, 120, len(scales), 6), 2.5), atol=1e-5)

@@ -1,0 +1,54 @@
+"""Long takes are worked through in blocks of frames, and the blocks are shared among threads.
+
+Blocks keep the temporaries of the pose stages bounded (a 100,000-frame take would otherwise hold
+several GB of rotation matrices at once). Every frame of a block is independent of the others, and
+numpy lets go of the GIL inside its loops, so blocks run side by side on the cores.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
+
+import numpy as np
+
+#: Most frames in one block.
+CHUNK_FRAMES = 4096
+#: Fewest frames in a block worth a thread of its own: below it, the per-joint Python work of a
+#: block costs more than a second core saves.
+MIN_THREAD_FRAMES = 1024
+
+B = TypeVar("B")
+T = TypeVar("T")
+
+
+def worker_count(threads: int) -> int:
+    """Threads to use: ``threads``, or every core for 0 (onnxruntime's convention too)."""
+    return int(threads) if threads > 0 else (os.cpu_count() or 1)
+
+
+def frame_blocks(
+    n_frames: int, threads: int = 1, most: int = CHUNK_FRAMES, fewest: int = MIN_THREAD_FRAMES
+) -> list[slice]:
+    """Consecutive blocks covering ``n_frames`` (or any other rows): at most ``most`` each, of
+    equal size, and with several threads a multiple of their number, so that the threads finish
+    together; a block of its own thread has at least ``fewest``."""
+    workers = worker_count(threads)
+    count = max(1, -(-n_frames // most))
+    if workers > 1 and n_frames >= 2 * fewest:
+        count = max(count, min(workers, n_frames // fewest))
+        count = -(-count // workers) * workers
+    edges = np.linspace(0, n_frames, count + 1).round().astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+def map_blocks(work: Callable[[B], T], blocks: Sequence[B], threads: int = 1) -> list[T]:
+    """``[work(block) for block in blocks]``, the blocks shared among up to ``threads`` threads
+    (a block is a slice of frames, or its number)."""
+    workers = min(worker_count(threads), len(blocks))
+    if workers <= 1:
+        return [work(block) for block in blocks]
+    with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="eld-block") as pool:
+        return list(pool.map(work, blocks))
