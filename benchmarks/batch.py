@@ -1,8 +1,10 @@
 """Batch throughput: 20 real CMU takes with ``--jobs 1`` and ``--jobs 2`` in the same run.
 
 Prints files per minute for each and the speed-up; last line: one JSON object with ``speedup``.
+The two are run in turn ``--repeat`` times and each is timed by its fastest run, as ``timeit``
+does: on a shared machine the slower runs measure the neighbours, not the batch.
 
-    .venv/bin/python -m benchmarks.batch [--takes 20]
+    .venv/bin/python -m benchmarks.batch [--takes 20] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import argparse
 import gzip
 import json
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -55,20 +58,31 @@ def run(folder: Path, out: Path, jobs: int) -> float:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--takes", type=int, default=20)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="eld_batch_bench_"))
+    times: dict[int, list[float]] = {1: [], 2: []}
     try:
         (work / "in").mkdir()
         frames = library(work / "in", args.takes)
-        one = run(work / "in", work / "out1", 1)
-        two = run(work / "in", work / "out2", 2)
+        for attempt in range(args.repeat):
+            for jobs in (1, 2):
+                out = work / f"out{jobs}_{attempt}"
+                times[jobs].append(run(work / "in", out, jobs))
+                shutil.rmtree(out)
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    print(f"{args.takes} takes, {frames} frames")
+    one, two = min(times[1]), min(times[2])
+    print(f"{args.takes} takes, {frames} frames, fastest of {args.repeat} runs each")
+    for jobs in (1, 2):
+        print(f"  --jobs {jobs} runs: " + ", ".join(f"{t:.2f}" for t in times[jobs]) + " s")
     print(f"  --jobs 1: {one:6.1f} s, {args.takes / one * 60:6.1f} files/min")
     print(f"  --jobs 2: {two:6.1f} s, {args.takes / two * 60:6.1f} files/min")
     print(f"  speed-up: {one / two:.2f}x")
-    print(json.dumps(dict(takes=args.takes, frames=frames, jobs1_s=one, jobs2_s=two, speedup=one / two)))
+    median = statistics.median(times[1]) / statistics.median(times[2])
+    print(f"  speed-up of the medians: {median:.2f}x")
+    print(json.dumps(dict(takes=args.takes, frames=frames, repeat=args.repeat, jobs1_s=one, jobs2_s=two,
+                          speedup=one / two, median_speedup=median)))  # fmt: skip
     return 0
 
 

@@ -4,6 +4,9 @@ The take is real CMU takes of the data's 43-bone skeleton joined end to end (lea
 imported with Blender's BVH importer. The operator runs on it with the shipped model; each stage's
 time is printed (read, detect, infer, enforce, solve, plan, write). In the same run Blender's
 built-in ``graph.butterworth_smooth`` smooths a copy of the same action, and the ratio is printed.
+Both run ``--repeat`` times, in turn, each on a fresh copy of the imported action, and each is
+timed by its fastest run (as ``timeit`` does: on a shared machine the slower runs measure the
+neighbours); the stages printed are those of the operator's fastest run.
 With ``--memory-frames N`` (default 100,000) a second take of N frames is denoised and the extra
 memory measured: the peak of numpy/Python allocations during the operator (tracemalloc) and the
 growth of the process's peak resident size. Last line: one JSON object.
@@ -59,13 +62,17 @@ def import_take(bpy, motion: Motion, work: Path):
     return bpy.context.object, time.perf_counter() - start
 
 
+def use_action(obj, action) -> None:
+    obj.animation_data.action = action
+    if hasattr(obj.animation_data, "action_slot") and obj.animation_data.action_slot is None and len(action.slots):
+        obj.animation_data.action_slot = action.slots[0]
+
+
 def butterworth_seconds(bpy, obj, action) -> float:
     """Blender's own Butterworth smoothing of every key of ``action``, in a Graph Editor."""
     from bl_ext.user_default.eld_blender.blender_io import action_fcurves
 
-    obj.animation_data.action = action
-    if hasattr(obj.animation_data, "action_slot") and obj.animation_data.action_slot is None and len(action.slots):
-        obj.animation_data.action_slot = action.slots[0]
+    use_action(obj, action)
     window = bpy.context.window_manager.windows[0]
     area = window.screen.areas[0]
     area.type = "GRAPH_EDITOR"
@@ -90,6 +97,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=10_000)
     parser.add_argument("--memory-frames", type=int, default=100_000, help="0 skips the memory run")
+    parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args(argv)
 
     from demo.run_demo import start_blender
@@ -98,16 +106,24 @@ def main(argv=None) -> int:
     work = Path(tempfile.mkdtemp(prefix="eld_bench_"))
     try:
         obj, import_s = import_take(bpy, joined_take(args.frames), work)
-        copy = obj.animation_data.action.copy()  # the same keys, for Butterworth afterwards
+        imported = obj.animation_data.action
         from bl_ext.user_default.eld_blender.denoise import denoise_armature
         from bl_ext.user_default.eld_blender.inference import load_model
 
         load_model("eld")  # the session is created once per model and cached, as in a Blender session
-        summary = denoise_armature(obj, keep_original=False)
-        butterworth_s = butterworth_seconds(bpy, obj, copy)
+        runs, butterworth_runs = [], []
+        for _ in range(args.repeat):
+            use_action(obj, imported.copy())  # the same keys each time
+            runs.append(denoise_armature(obj, keep_original=False))
+            butterworth_runs.append(butterworth_seconds(bpy, obj, imported.copy()))
+        summary = min(runs, key=lambda r: r["seconds"])
+        butterworth_s = min(butterworth_runs)
         stages = summary["timings"]
         total_s = summary["seconds"]
         print(f"take: {args.frames} frames, {len(obj.pose.bones)} bones ({len(TAKES)} CMU takes joined)")
+        print(f"  fastest of {args.repeat} runs each; operator runs "
+              + ", ".join(f"{r['seconds']:.3f}" for r in runs) + " s, Butterworth runs "
+              + ", ".join(f"{t:.3f}" for t in butterworth_runs) + " s")  # fmt: skip
         print(f"  BVH import (not counted)   {import_s:7.3f} s")
         for name in ("read", "detect", "infer", "enforce", "solve", "measure", "plan", "write"):
             print(f"  {name:26s} {stages.get(name, 0.0):7.3f} s")
@@ -119,6 +135,9 @@ def main(argv=None) -> int:
             total_s=total_s,
             butterworth_s=butterworth_s,
             ratio=total_s / butterworth_s,
+            repeat=args.repeat,
+            total_runs_s=[r["seconds"] for r in runs],
+            butterworth_runs_s=butterworth_runs,
             stages=stages,
             read_path=summary["read_path"],
         )

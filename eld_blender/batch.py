@@ -185,7 +185,10 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
         resolved,
         denoiser,
         CleanupOptions(
-            strength=options.strength, fill_gaps=options.fill_gaps, enforce_bone_lengths=options.enforce_bone_lengths
+            strength=options.strength,
+            fill_gaps=options.fill_gaps,
+            enforce_bone_lengths=options.enforce_bone_lengths,
+            threads=options.threads,
         ),
         root_matrix=Y_UP_TO_Z_UP,
         first_frame=first,
@@ -365,12 +368,10 @@ class Progress:
 
 def _worker_command(options: Options) -> list[str]:
     """A worker of the same form as this run: ``blender -b ... --python batch.py`` or ``python -m``."""
-    try:
-        import bpy
-
-        binary = bpy.app.binary_path
-    except ImportError:
-        binary = ""
+    # A real Blender has bpy loaded before it runs this script. Importing the bpy module only to
+    # find out costs the run most of a second before its first worker starts.
+    bpy = sys.modules.get("bpy")
+    binary = bpy.app.binary_path if bpy is not None else ""
     payload = json.dumps(asdict(options))
     if binary:
         script = str(Path(__file__).resolve())

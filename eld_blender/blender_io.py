@@ -26,7 +26,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
-from .core.cleanup import CHUNK_FRAMES
+from .core.blocks import frame_blocks, map_blocks
 from .core.geometry import mode_to_rotations, rotations_to_mode
 from .core.jointset import MODEL_JOINTS, JointMap, ResolvedJointMap
 from .core.skeleton import Skeleton
@@ -202,6 +202,7 @@ class Take:
     missing_rotation: npt.NDArray[np.bool_]  # (frames, bones) no key, or a NaN key, for the bone's rotation
     missing_location: npt.NDArray[np.bool_]  # (frames, bones) ... for its location
     reasons: list[str] = field(default_factory=list)  # why the evaluated path was taken
+    curve_keys: dict = field(default_factory=dict, repr=False)  # (bone, property, index) -> (keys, 2) as read
 
     def missing_joints(self, joint_map: ResolvedJointMap) -> npt.NDArray[np.bool_]:
         """(frames, 22) model joints whose place is unknown at a frame: in a rig, a joint moves with
@@ -359,7 +360,7 @@ def _keyed_frames(channel: _Channel | None, frames: npt.NDArray[np.int64]) -> np
     return keyed
 
 
-def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: bool = False) -> Take:
+def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: bool = False, threads: int = 1) -> Take:
     """Read ``obj``'s pose over frames ``first..last``: the fast path when it is exact, else the scene
     evaluated frame by frame."""
     if obj is None or obj.type != "ARMATURE":
@@ -387,7 +388,7 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
 
     root_matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not reasons:
-        rotations, translations, values, nan_rot, nan_loc = _read_fast(obj, rig, channels, frames)
+        rotations, translations, values, nan_rot, nan_loc = _read_fast(obj, rig, channels, frames, threads)
         path = "fast"
     else:
         rotations, translations, values, nan_rot = _read_evaluated(obj, rig, frames)
@@ -405,10 +406,11 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
         ~keyed["rotation"] | nan_rot,
         ~keyed["location"] | nan_loc,
         reasons,
+        {(name, prop, index): keys for (name, prop), ch in channels.items() for index, keys in ch.keys.items()},
     )
 
 
-def _read_fast(obj, rig: Rig, channels, frames):
+def _read_fast(obj, rig: Rig, channels, frames, threads: int = 1):
     n_frames, n_bones = len(frames), len(rig.bone_names)
     rotations = np.empty((n_frames, n_bones, 3, 3), dtype=ROTATION_DTYPE)
     translations = np.zeros((n_frames, n_bones, 3), dtype=ROTATION_DTYPE)
@@ -435,9 +437,11 @@ def _read_fast(obj, rig: Rig, channels, frames):
     for mode in set(rig.rotation_modes):  # one conversion per rotation mode, all its bones at once
         bones = [k for k, m in enumerate(rig.rotation_modes) if m == mode]
         stacked = np.stack([values_per_bone[k] for k in bones], axis=1)  # (frames, bones, 3 or 4)
-        for start in range(0, n_frames, CHUNK_FRAMES):  # in blocks: the conversion's temporaries stay small
-            block = slice(start, start + CHUNK_FRAMES)
+
+        def convert(block: slice, bones=bones, stacked=stacked, mode=mode) -> None:
             rotations[block, bones] = mode_to_rotations(stacked[block], mode)
+
+        map_blocks(convert, frame_blocks(n_frames, threads), threads)  # in blocks: small temporaries
     return rotations, translations, values_per_bone, nan_rows["rotation"], nan_rows["location"]
 
 
@@ -533,18 +537,18 @@ class _CurveWrite:
     handle_types: npt.NDArray[np.int32] | None = None  # (2, keys) left and right types to restore after a rebuild
 
 
-def _plan_curve(fc, data_path, index, group, frames, values, dense) -> _CurveWrite:
-    """New keys for one curve: ``values`` (frames,) at ``frames``."""
+def _plan_curve(fc, data_path, index, group, frames, values, dense, keys=None) -> _CurveWrite:
+    """New keys for one curve: ``values`` (frames,) at ``frames``; ``keys``, the curve's keys if
+    already read."""
     if fc is None:
         co = np.stack([frames.astype(np.float64), values], axis=-1)
         return _CurveWrite(data_path, index, group, None, co.astype(np.float32), None, None, True)
-    keys = _curve_keys(fc)
+    if keys is None or len(keys) != len(fc.keyframe_points):
+        keys = _curve_keys(fc)
     n = len(keys)
     kinds = np.empty(2 * n, dtype=np.int32)
     fc.keyframe_points.foreach_get("handle_left_type", kinds[:n])
     fc.keyframe_points.foreach_get("handle_right_type", kinds[n:])
-    interp = np.empty(n, dtype=np.int32)
-    fc.keyframe_points.foreach_get("interpolation", interp)
     first, last = frames[0], frames[-1]
     inside = (keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6)
     new_y = keys[:, 1].copy()
@@ -568,6 +572,8 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense) -> _CurveWri
             span = (frames >= np.round(keys[0, 0])) & (frames <= np.round(keys[-1, 0]))
         have = np.isin(frames, np.round(keys[inside, 0]).astype(np.int64)) | ~span  # keys only inside the take
         if not have.all():  # a gap the model filled: key it, with the curve's usual interpolation
+            interp = np.empty(n, dtype=np.int32)
+            fc.keyframe_points.foreach_get("interpolation", interp)
             added = frames[~have]
             usual = int(np.bincount(interp[inside] if inside.any() else interp, minlength=3).argmax()) if n else 1
             add_co = np.stack([added.astype(np.float64), values[~have]], axis=-1)
@@ -588,6 +594,7 @@ def plan_write(
     translations: npt.NDArray,  # (frames, bones, 3) new local translations
     bones: list[int],  # skeleton indices of the bones to write
     write_location: list[int],  # of those, the bones whose location to write
+    threads: int = 1,  # threads for the rotation conversion (0: every core)
 ) -> list[_CurveWrite]:
     """Every curve's new keys, computed before anything is written (raises on non-finite values)."""
     fcurves = action_fcurves(obj)
@@ -598,9 +605,11 @@ def plan_write(
         group = [k for k in bones if take.rig.rotation_modes[k] == mode]
         reference = np.stack([take.rotation_values[k] for k in group], axis=1)
         converted = np.empty(reference.shape, dtype=np.float64)
-        for start in range(0, len(reference), CHUNK_FRAMES):  # in blocks: small temporaries
-            block = slice(start, start + CHUNK_FRAMES)
+
+        def convert(block: slice, group=group, mode=mode, reference=reference, converted=converted) -> None:
             converted[block] = rotations_to_mode(rotations[block][:, group], mode, reference[block])
+
+        map_blocks(convert, frame_blocks(len(reference), threads), threads)  # in blocks: small temporaries
         in_mode.update({k: converted[:, i] for i, k in enumerate(group)})
     for k in bones:
         name = take.rig.bone_names[k]
@@ -616,7 +625,8 @@ def plan_write(
             for index in range(values.shape[1]):
                 fc = channel.curves.get(index) if channel is not None else None
                 dense = (name, prop) in take.dense_channels
-                plans.append(_plan_curve(fc, path, index, name, take.frames, values[:, index], dense))
+                known = take.curve_keys.get((name, prop, index))  # read a moment ago, nothing written since
+                plans.append(_plan_curve(fc, path, index, name, take.frames, values[:, index], dense, known))
     return plans
 
 

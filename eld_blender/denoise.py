@@ -90,7 +90,7 @@ def _prepare(obj, *, model, custom_model_path, threads, frame_range, frame_start
         require_enough_joints(resolved, obj.name)
     except JointMapError as exc:
         raise DenoiseError(str(exc)) from exc
-    take = blender_io.read_take(obj, first, last, force_evaluated=force_evaluated)
+    take = blender_io.read_take(obj, first, last, force_evaluated=force_evaluated, threads=threads)
     denoiser = load_model(model_path(model, custom_model_path), threads)
     return _Prepared(first, last, rig, resolved, take, denoiser)
 
@@ -167,7 +167,9 @@ def denoise_armature(
             take.translations,
             resolved,
             ready.denoiser,
-            CleanupOptions(strength=strength, fill_gaps=fill_gaps, enforce_bone_lengths=enforce_bone_lengths),
+            CleanupOptions(
+                strength=strength, fill_gaps=fill_gaps, enforce_bone_lengths=enforce_bone_lengths, threads=threads
+            ),
             root_matrix=take.root_matrix,
             missing_keys=take.missing_joints(resolved),
             progress=cleanup_progress,
@@ -191,7 +193,9 @@ def denoise_armature(
         )
 
         write_location = [k for k in bones if rig.skeleton.parents[k] < 0]
-        plans = blender_io.plan_write(obj, take, result.rotations, result.translations, bones, write_location)
+        plans = blender_io.plan_write(
+            obj, take, result.rotations, result.translations, bones, write_location, threads=threads
+        )
         stage("plan", 0.95)
 
         action = obj.animation_data.action

@@ -7,8 +7,8 @@ class EldPreferences(bpy.types.AddonPreferences):
     bl_idname = __package__
 
     onnx_threads: bpy.props.IntProperty(
-        name="Inference Threads",
-        description="CPU threads for the denoiser (0 lets onnxruntime choose)",
+        name="Threads",
+        description="CPU threads for the denoiser and the pose stages (0: every core)",
         default=0,
         min=0,
         max=64,

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from .blocks import CHUNK_FRAMES, frame_blocks, map_blocks
 from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
@@ -40,6 +41,7 @@ class CleanupOptions:
     strength: float = 1.0  # 0 keeps the original, 1 takes the model's result
     fill_gaps: bool = True  # missing keys, NaN keys, spikes and bone-length violations go in as missing
     enforce_bone_lengths: bool = True  # cleaned joints put back at the rest bone lengths
+    threads: int = 1  # threads for the pose stages (0: every core)
 
 
 @dataclass
@@ -52,9 +54,7 @@ class CleanupResult:
     summary: dict = field(default_factory=dict)
 
 
-#: Frames per block in the pose stages: long takes are worked through in blocks, so memory stays
-#: bounded (a 100,000-frame take would otherwise hold several GB of rotation matrices at once).
-CHUNK_FRAMES = 4096
+__all__ = ["CHUNK_FRAMES"]  # the pose stages work in blocks of frames (core.blocks)
 
 
 def model_joint_positions(
@@ -73,18 +73,21 @@ def model_joint_positions(
 POSE_CACHE_FRAMES = 20_000
 
 
-def _model_joints_and_pose(skeleton, rotations, translations, joint_map, root_matrix, keep_pose: bool = False):
+def _model_joints_and_pose(
+    skeleton, rotations, translations, joint_map, root_matrix, keep_pose: bool = False, blocks=None, threads: int = 1
+):
     """World model joints (frames, 22, 3) and, with ``keep_pose``, the armature-space pose per block."""
     out = np.empty((len(rotations), len(joint_map.bone_index), 3))
     top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
-    poses = []
-    for start in range(0, len(rotations), CHUNK_FRAMES):
-        block = slice(start, start + CHUNK_FRAMES)
+
+    def work(block: slice):
         heads, world_rot = forward_kinematics(skeleton, rotations[block], translations[block])
         points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))
         out[block] = points @ top[:3, :3].T + top[:3, 3]
-        poses.append((heads, world_rot) if keep_pose else None)
-    return out, poses
+        return (heads, world_rot) if keep_pose else None
+
+    blocks = frame_blocks(len(rotations), threads) if blocks is None else blocks
+    return out, map_blocks(work, blocks, threads)
 
 
 def rest_lengths_for(
@@ -157,7 +160,10 @@ def clean_take(
             f"missing: {', '.join(joint_map.missing) or 'none'}"
         )
     keep_pose = n_frames <= POSE_CACHE_FRAMES
-    world, poses = _model_joints_and_pose(skeleton, rotations, translations, joint_map, root_matrix, keep_pose)
+    blocks = frame_blocks(n_frames, options.threads)
+    world, poses = _model_joints_and_pose(
+        skeleton, rotations, translations, joint_map, root_matrix, keep_pose, blocks, options.threads
+    )
     rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
     positions = world @ Z_UP_TO_Y_UP.T
     unmapped = ~joint_map.mapped
@@ -195,14 +201,17 @@ def clean_take(
     new_trans = np.empty_like(translations)
     result_world = np.empty_like(world)
     top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
-    for number, start in enumerate(range(0, n_frames, CHUNK_FRAMES)):
-        block = slice(start, start + CHUNK_FRAMES)
+
+    def solve(number: int) -> None:
+        block = blocks[number]
         new_rot[block], new_trans[block], heads, world_rot = solve_pose(
             skeleton, rotations[block], translations[block], targets[block], joint_map, top, return_pose=True,
             original_pose=poses[number], free_joints=free_joints,
         )  # fmt: skip
         points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))  # armature space
         result_world[block] = points @ top[:3, :3].T + top[:3, 3]
+
+    map_blocks(solve, list(range(len(blocks))), options.threads)
     stage("solve")
     change = np.linalg.norm(result_world - world, axis=-1)[:, joint_map.mapped]  # (frames, mapped joints)
     change = np.where(np.isfinite(change), change, 0.0)

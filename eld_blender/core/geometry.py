@@ -20,6 +20,7 @@ from .rotations import (
     matrix_to_quaternion,
     quaternion_to_matrix,
     rotation_between,
+    times_fixed,
 )
 from .skeleton import Motion, Skeleton, forward_kinematics, tail_positions
 
@@ -85,8 +86,6 @@ def solve_pose(
     their original local transforms.
     """
     n_frames, n_joints = rotations.shape[:2]
-    rotations = np.asarray(rotations, dtype=np.float64)
-    translations = np.array(translations, dtype=np.float64, copy=True)
     targets = np.asarray(target_positions, dtype=np.float64)
     if root_matrix is not None:  # work in armature space: scale, rotation and offset of the object undone
         inverse = np.linalg.inv(np.asarray(root_matrix, dtype=np.float64))
@@ -103,25 +102,31 @@ def solve_pose(
         (tail_target_of if joint_map.use_tail[m] else head_target_of).setdefault(int(bone), []).append(m)
     controlled = _controlled_targets(skeleton, head_target_of)
 
-    new_rot = rotations.copy()
-    world_rot = np.empty_like(orig_rot)
-    world_pos = np.empty_like(orig_pos)
+    # Joint-major working arrays (joints, frames, ...): every per-joint slice below is contiguous.
+    # The results are returned as (frames, joints, ...) views of them.
+    local_rot = np.empty((n_joints, n_frames, 3, 3))
+    local_rot[...] = np.swapaxes(rotations, 0, 1)
+    local_pos = np.empty((n_joints, n_frames, 3))
+    local_pos[...] = np.swapaxes(translations, 0, 1)
+    goals = np.ascontiguousarray(np.swapaxes(targets, 0, 1))  # (model joints, frames, 3)
+    new_rot = local_rot  # a joint's solved rotation replaces its original once that has been used
+    world_rot = np.empty((n_joints, n_frames, 3, 3))
+    world_pos = np.empty((n_joints, n_frames, 3))
     for j in range(n_joints):
         p = skeleton.parents[j]
         if p < 0:
             parent_rot = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
             parent_pos = np.zeros((n_frames, 3))
             if j in head_target_of and (free_joints is None or j in free_joints):  # root onto its target
-                wanted_root = targets[:, head_target_of[j][0]] - skeleton.offsets[j]
-                solved = np.einsum("ji,fj->fi", skeleton.rest_rotations[j], wanted_root)
-                translations[:, j] = np.where(np.isfinite(solved), solved, translations[:, j])
+                wanted_root = goals[head_target_of[j][0]] - skeleton.offsets[j]
+                solved = wanted_root @ skeleton.rest_rotations[j]
+                local_pos[j] = np.where(np.isfinite(solved), solved, local_pos[j])
         else:
-            parent_rot, parent_pos = world_rot[:, p], world_pos[:, p]
-        base_rot = parent_rot @ skeleton.rest_rotations[j]
-        local_offset = skeleton.offsets[j] + np.einsum("ij,fj->fi", skeleton.rest_rotations[j], translations[:, j])
-        world_pos[:, j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local_offset)
-        start = base_rot @ rotations[:, j]
-        world_rot[:, j] = start
+            parent_rot, parent_pos = world_rot[p], world_pos[p]
+        base_rot = times_fixed(parent_rot, skeleton.rest_rotations[j])
+        local_offset = skeleton.offsets[j] + local_pos[j] @ skeleton.rest_rotations[j].T
+        world_pos[j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local_offset)
+        start = np.matmul(base_rot, local_rot[j], out=world_rot[j])
         if j not in head_target_of and j not in tail_target_of and p >= 0:
             continue  # an unmapped bone keeps its original local rotation
         if free_joints is not None and j not in free_joints:
@@ -132,20 +137,21 @@ def solve_pose(
         own, goal = [], []
         for m in tail_target_of.get(j, []):
             own.append(np.einsum("fij,fj->fi", inv_orig, orig_tails[:, j] - orig_pos[:, j]))
-            goal.append(targets[:, m])
+            goal.append(goals[m])
         for k in controlled[j]:
             for m in head_target_of[k]:
                 own.append(np.einsum("fij,fj->fi", inv_orig, orig_pos[:, k] - orig_pos[:, j]))
-                goal.append(targets[:, m])
+                goal.append(goals[m])
         if not own:
             continue
-        current = np.einsum("fij,kfj->kfi", start, np.stack(own))  # (targets, frames, 3)
-        wanted = np.stack(goal) - world_pos[:, j][None]
-        world_rot[:, j] = _aim(current, wanted) @ start
-        new_rot[:, j] = np.swapaxes(base_rot, -1, -2) @ world_rot[:, j]
+        current = np.transpose(start @ np.stack(own, axis=-1), (2, 0, 1))  # (targets, frames, 3)
+        wanted = np.stack(goal) - world_pos[j][None]
+        world_rot[j] = _aim(current, wanted) @ start
+        new_rot[j] = np.swapaxes(base_rot, -1, -2) @ world_rot[j]
+    new_rot, local_pos = np.swapaxes(new_rot, 0, 1), np.swapaxes(local_pos, 0, 1)
     if return_pose:
-        return new_rot, translations, world_pos, world_rot
-    return new_rot, translations
+        return new_rot, local_pos, np.swapaxes(world_pos, 0, 1), np.swapaxes(world_rot, 0, 1)
+    return new_rot, local_pos
 
 
 #: Below this ratio of the second to the first singular value, the targets are (nearly) on one line
@@ -166,7 +172,7 @@ def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
     swing = rotation_between(have.sum(axis=0), want.sum(axis=0))  # identity where nothing is valid
     if current.shape[0] == 1:
         return swing
-    covariance = np.einsum("kfi,kfj->fij", have, want)
+    covariance = np.transpose(have, (1, 2, 0)) @ np.transpose(want, (1, 0, 2))  # (frames, 3, 3)
     u, singular, vt = np.linalg.svd(covariance)
     v = np.swapaxes(vt, -1, -2)
     flip = np.sign(np.linalg.det(v @ np.swapaxes(u, -1, -2)))

@@ -31,36 +31,30 @@ def axis_rotation(axis: int, angles: FloatArray) -> FloatArray:
 
 
 def euler_to_matrix(angles: FloatArray, order: str) -> FloatArray:
-    """(..., 3) Euler angles (x, y, z) in radians -> (..., 3, 3), first axis of ``order`` applied first.
+    """(..., 3) Euler angles (x, y, z) in radians -> (..., 3, 3), first axis of ``order`` applied first
+    (R = R_last @ R_middle @ R_first).
 
-    Composed as quaternions (elementwise, much faster than stacked 3x3 products) and turned into
-    a matrix once: R = R_last @ R_middle @ R_first.
+    The closed form Blender itself uses (``eulO_to_mat3``), elementwise over the whole array: one
+    sine and cosine per angle, nine products, no stacked 3x3 matrix products.
     """
     angles = np.asarray(angles, dtype=np.float64)
-    result = None
-    for letter in order:
-        axis = _AXIS_INDEX[letter]
-        half = 0.5 * angles[..., axis]
-        q = np.zeros(angles.shape[:-1] + (4,))
-        q[..., 0] = np.cos(half)
-        q[..., 1 + axis] = np.sin(half)
-        result = q if result is None else quaternion_multiply(q, result)
-    return quaternion_to_matrix(result)
-
-
-def quaternion_multiply(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Hamilton product of (..., 4) quaternions (w, x, y, z): the rotation b, then a."""
-    aw, ax, ay, az = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bw, bx, by, bz = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
+    i, j, k = (_AXIS_INDEX[c] for c in order)
+    sign = 1.0 if (i, j, k) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0  # odd orders turn the other way
+    ti, tj, th = sign * angles[..., i], sign * angles[..., j], sign * angles[..., k]
+    ci, cj, ch = np.cos(ti), np.cos(tj), np.cos(th)
+    si, sj, sh = np.sin(ti), np.sin(tj), np.sin(th)
+    cc, cs, sc, ss = ci * ch, ci * sh, si * ch, si * sh
+    out = np.empty(angles.shape[:-1] + (3, 3))
+    out[..., i, i] = cj * ch
+    out[..., i, j] = sj * sc - cs
+    out[..., i, k] = sj * cc + ss
+    out[..., j, i] = cj * sh
+    out[..., j, j] = sj * ss + cc
+    out[..., j, k] = sj * cs - sc
+    out[..., k, i] = -sj
+    out[..., k, j] = cj * si
+    out[..., k, k] = cj * ci
+    return out
 
 
 def _order_parity(order: str) -> tuple[int, int, int, float]:
@@ -186,6 +180,13 @@ def matrix_to_quaternion(matrices: FloatArray, reference: FloatArray | None = No
     else:
         sign = np.where(np.sum(q * np.asarray(reference), axis=-1, keepdims=True) < 0, -1.0, 1.0)
     return q * sign
+
+
+def times_fixed(batch: FloatArray, matrix: FloatArray) -> FloatArray:
+    """``batch @ matrix`` for a stack of (..., 3, 3) matrices times one fixed (3, 3) matrix, as one
+    2-D product over all rows (several times faster than numpy's stacked matmul of small matrices)."""
+    batch = np.asarray(batch, dtype=np.float64)
+    return (batch.reshape(-1, 3) @ np.asarray(matrix, dtype=np.float64)).reshape(batch.shape)
 
 
 def rotation_between(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatArray:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .rotations import euler_to_matrix
+from .rotations import euler_to_matrix, times_fixed
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ def local_transforms(motion: Motion) -> tuple[npt.NDArray, npt.NDArray]:
     positions = np.where(skel.position_channels[None] >= 0, positions, skel.offsets[None])
     # Position channels replace the rest offset (in the parent's frame): express them as a
     # translation in the joint's rest frame, which the rest rotation then carries.
-    moved = np.einsum("jba,fjb->fja", skel.rest_rotations, positions - skel.offsets[None])
+    moved = ((positions - skel.offsets[None])[:, :, None, :] @ skel.rest_rotations)[:, :, 0]
     translations = np.where(has_pos[None, :, None], moved, 0.0)
     return translations, rotations
 
@@ -125,8 +125,13 @@ def forward_kinematics(
     Vectorised over frames; loops over joints in hierarchy order only.
     """
     n_frames, n_joints = rotations.shape[:2]
-    positions = np.empty((n_frames, n_joints, 3))
-    world_rot = np.empty((n_frames, n_joints, 3, 3))
+    # Joint-major working copies: each joint's frames lie together in memory, so the per-joint
+    # products below read and write contiguous blocks. The results are returned as (frames,
+    # joints, ...) views of them, whose per-joint slices stay contiguous for the solver.
+    local_rot = np.empty((n_joints, n_frames, 3, 3))
+    local_rot[...] = np.swapaxes(rotations, 0, 1)
+    positions = np.empty((n_joints, n_frames, 3))
+    world_rot = np.empty((n_joints, n_frames, 3, 3))
     top_rot = np.eye(3) if root_matrix is None else np.asarray(root_matrix)[:3, :3]
     top_pos = np.zeros(3) if root_matrix is None else np.asarray(root_matrix)[:3, 3]
     for j in range(n_joints):
@@ -135,15 +140,15 @@ def forward_kinematics(
             parent_rot = np.broadcast_to(top_rot, (n_frames, 3, 3))
             parent_pos = np.broadcast_to(top_pos, (n_frames, 3))
         else:
-            parent_rot, parent_pos = world_rot[:, p], positions[:, p]
-        frame_rot = parent_rot @ skeleton.rest_rotations[j]
+            parent_rot, parent_pos = world_rot[p], positions[p]
+        frame_rot = times_fixed(parent_rot, skeleton.rest_rotations[j])
         if translations is None:
             local = np.broadcast_to(skeleton.offsets[j], (n_frames, 3))
         else:
-            local = skeleton.offsets[j] + np.einsum("ij,fj->fi", skeleton.rest_rotations[j], translations[:, j])
-        positions[:, j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local)
-        world_rot[:, j] = frame_rot @ rotations[:, j]
-    return positions, world_rot
+            local = skeleton.offsets[j] + translations[:, j] @ skeleton.rest_rotations[j].T
+        positions[j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local)
+        world_rot[j] = frame_rot @ local_rot[j]
+    return np.swapaxes(positions, 0, 1), np.swapaxes(world_rot, 0, 1)
 
 
 def motion_positions(motion: Motion) -> npt.NDArray[np.float64]:
@@ -154,7 +159,7 @@ def motion_positions(motion: Motion) -> npt.NDArray[np.float64]:
 
 def tail_positions(skeleton: Skeleton, positions: npt.NDArray, world_rotations: npt.NDArray) -> npt.NDArray:
     """World position of each joint's bone tail, (frames, joints, 3)."""
-    return positions + np.einsum("fjab,jb->fja", world_rotations, skeleton.tail_offsets)
+    return positions + (world_rotations @ skeleton.tail_offsets[:, :, None])[..., 0]
 
 
 def rest_positions(skeleton: Skeleton) -> npt.NDArray[np.float64]:
