@@ -1,5 +1,8 @@
 """Batch throughput: 20 real CMU takes with ``--jobs 1`` and ``--jobs 2`` in the same run.
 
+``--jobs 1`` cleans one file at a time on one core, ``--jobs 2`` two files at once, one core each
+(the default on this 2-core machine), so the speed-up is how well whole files scale over processes.
+
 Prints files per minute for each and the speed-up; last line: one JSON object with ``speedup``.
 The two are run in turn ``--repeat`` times and each is timed by its fastest run, as ``timeit``
 does: on a shared machine the slower runs measure the neighbours, not the batch.

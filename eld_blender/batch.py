@@ -18,8 +18,12 @@ every file succeeded (or was skipped), 1 when any failed, 2 for bad usage.
 * .blend: opened, every animated armature cleaned by the operator's worker (the original action
   kept with a fake user, as the operator does), saved as a copy.
 
-``--jobs N`` runs N worker processes of the same form (``python -m ...`` or ``blender -b ...``),
-each taking the next file when it is done; a worker that dies marks its file failed and is replaced.
+``--jobs N`` cleans N files at once, each on one core: this process and N - 1 worker processes of
+the same form (``python -m ...`` or ``blender -b ...``), each taking the next file when it is done;
+a worker that dies marks its file failed and is replaced. The default (``--jobs 0``) is one file
+per core; only when there are fewer files than cores does a file get several (its model batches
+and pose blocks then run side by side). Whole files side by side scale better than one file's
+work split over the cores, which waits on its single-threaded stages.
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ import threading
 import time
 import traceback
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -107,7 +111,7 @@ def parser() -> argparse.ArgumentParser:
         "--no-bone-lengths", dest="enforce_bone_lengths", action="store_false", help="do not enforce rest lengths"
     )
     p.add_argument("--joint-map", default="AUTO", help="AUTO, cmu_bvh, mixamo, smpl or unreal")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--jobs", type=int, default=0, help="files at once, each on one core (default 0: one file per core)")
     p.add_argument("--report", type=Path, help="write the JSON report here")
     p.add_argument("--plots", action="store_true", help="a before/after PNG beside each output")
     p.add_argument("--dry-run", action="store_true", help="analyse only: jitter, gaps and spikes per bone")
@@ -387,10 +391,9 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    # One worker per core: numpy's BLAS and onnxruntime each keep to their share, no oversubscription.
-    threads = str(max(1, (os.cpu_count() or 1) // jobs))
+    # Each file keeps to its share of the cores: numpy's BLAS too, no oversubscription.
     for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env[name] = threads
+        env[name] = str(options.threads)
     command = _worker_command(options)
 
     def size(task) -> int:
@@ -506,13 +509,21 @@ def totals(records: list[dict]) -> dict:
     return out
 
 
+def plan_jobs(requested: int, n_files: int, cores: int) -> tuple[int, int]:
+    """(files at once, threads per file) for ``--jobs requested`` (0: one file per core)."""
+    if requested:
+        return requested, 1
+    jobs = max(1, min(cores, n_files))
+    return jobs, max(1, cores // jobs)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     custom_model = args.model if args.model not in ("eld", "eld_paper") else ""
     if args.worker:
         return worker(Options(**json.loads(args.inputs[0])))
-    if args.jobs < 1:
-        parser().error("--jobs must be at least 1")
+    if args.jobs < 0:
+        parser().error("--jobs must be 0 (one file per core) or more")
     if not 0.0 <= args.strength <= 1.0:
         parser().error("--strength must be between 0 and 1")
     options = Options(
@@ -525,7 +536,6 @@ def main(argv: list[str] | None = None) -> int:
         joint_map=args.joint_map,
         dry_run=args.dry_run,
         plots=args.plots,
-        threads=max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else 0,
     )
     try:
         options.custom_range()
@@ -543,8 +553,10 @@ def main(argv: list[str] | None = None) -> int:
         if resolved in targets:
             parser().error(f"{targets[resolved]} and {path} would both be written to {target}")
         targets[resolved] = path
+    jobs, threads = plan_jobs(args.jobs, len(tasks), os.cpu_count() or 1)
+    options = replace(options, threads=threads)
     progress = Progress(len(tasks), args.quiet)
-    if args.jobs == 1:
+    if jobs == 1:
         records = []
         try:
             for path, target in tasks:
@@ -553,7 +565,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             _unregister()
     else:
-        records = _run_workers(tasks, options, args.jobs, args.skip_existing, progress)
+        records = _run_workers(tasks, options, jobs, args.skip_existing, progress)
     report = {"files": records, "totals": totals(records), "options": asdict(options)}
     if args.report:
         args.report.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,29 @@
+"""How the batch shares the cores: --jobs N is N files at once on one core each; the default is
+one file per core, and a file gets several cores only when there are fewer files than cores."""
+
+import pytest
+
+from eld_blender.batch import main, plan_jobs
+
+
+@pytest.mark.parametrize(
+    ("requested", "files", "cores", "expected"),
+    [
+        (1, 20, 2, (1, 1)),  # --jobs 1: one file at a time, one core (a quiet background run)
+        (2, 20, 2, (2, 1)),
+        (3, 20, 2, (3, 1)),  # asked for more than the cores: as asked
+        (0, 20, 2, (2, 1)),  # default: one file per core
+        (0, 1, 2, (1, 2)),  # one file: it gets both cores
+        (0, 3, 8, (3, 2)),  # fewer files than cores: the cores are shared out
+        (0, 5, 1, (1, 1)),
+    ],
+)
+def test_jobs_and_threads_per_file(requested, files, cores, expected):
+    assert plan_jobs(requested, files, cores) == expected
+
+
+def test_negative_jobs_is_bad_usage(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path), "-o", str(tmp_path / "out"), "--jobs", "-1"])
+    assert exit_info.value.code == 2
+    assert "--jobs must be 0" in capsys.readouterr().err
