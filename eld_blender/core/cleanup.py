@@ -26,6 +26,7 @@ from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
 from .normalize import bone_lengths, rest_bone_lengths
+from .rotations import lengths
 from .skeleton import Skeleton, forward_kinematics, tail_positions
 
 #: Blender world (Z up) -> model axes (Y up): (x, y, z) -> (x, z, -y).
@@ -213,7 +214,7 @@ def clean_take(
 
     map_blocks(solve, list(range(len(blocks))), options.threads)
     stage("solve")
-    change = np.linalg.norm(result_world - world, axis=-1)[:, joint_map.mapped]  # (frames, mapped joints)
+    change = lengths(result_world - world)[:, joint_map.mapped]  # (frames, mapped joints)
     change = np.where(np.isfinite(change), change, 0.0)
     summary = {
         "frames": int(n_frames),

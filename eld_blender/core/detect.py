@@ -11,6 +11,7 @@ import numpy.typing as npt
 
 from .jointset import MODEL_PARENTS
 from .normalize import bone_lengths
+from .rotations import lengths
 
 #: A joint's second difference this many robust standard deviations (1.4826 x the median absolute
 #: deviation, per joint over the take) above its median can be a spike.
@@ -38,7 +39,7 @@ def detect_spikes(
     if n_frames < 5:
         return spikes
     second = joint_positions[2:] - 2 * joint_positions[1:-1] + joint_positions[:-2]  # row r: frame r + 1
-    size = np.linalg.norm(second, axis=-1)
+    size = lengths(second)
     seen = np.isfinite(size)
     median = np.zeros(n_joints)
     spread = np.zeros(n_joints)
@@ -56,8 +57,8 @@ def detect_spikes(
     far = middle / 2 >= min_jump  # the jump itself is half the middle second difference
     echo = np.ones_like(standing_out)
     for neighbour in (second[:-2], second[2:]):
-        dot = np.sum(neighbour * second[1:-1], axis=-1)
-        echo &= (dot < 0) & (np.linalg.norm(neighbour, axis=-1) > middle / 3)
+        dot = np.einsum("fjk,fjk->fj", neighbour, second[1:-1])
+        echo &= (dot < 0) & (lengths(neighbour) > middle / 3)
     spikes[2:-2] = np.nan_to_num(standing_out & far & echo).astype(bool)
     return spikes
 

@@ -16,6 +16,7 @@ import numpy.typing as npt
 from .jointset import MODEL_PARENTS, ResolvedJointMap
 from .rotations import (
     euler_to_matrix,
+    lengths,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_to_matrix,
@@ -38,7 +39,7 @@ def project_bone_lengths(
         if p < 0 or not np.isfinite(rest_lengths[j]):
             continue
         direction = joint_positions[:, j] - out[:, p]
-        norm = np.linalg.norm(direction, axis=-1, keepdims=True)
+        norm = lengths(direction)[..., None]
         usable = norm > 1e-9  # False for NaN and for a joint sitting on its parent
         unit = direction / np.where(usable, norm, 1.0)
         out[:, j] = np.where(usable, out[:, p] + unit * rest_lengths[j], joint_positions[:, j])
@@ -166,7 +167,7 @@ def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
     One target, or targets on one line: the smallest rotation aiming their sum, so the joint keeps
     its twist. Targets that are NaN in a frame are ignored there; with none valid, identity.
     """
-    valid = np.all(np.isfinite(wanted), axis=-1) & (np.linalg.norm(current, axis=-1) > 1e-9)
+    valid = np.all(np.isfinite(wanted), axis=-1) & (lengths(current) > 1e-9)
     have = np.where(valid[..., None], current, 0.0)
     want = np.where(valid[..., None], wanted, 0.0)
     swing = rotation_between(have.sum(axis=0), want.sum(axis=0))  # identity where nothing is valid

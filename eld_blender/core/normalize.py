@@ -14,6 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .jointset import MODEL_PARENTS, ROOT_JOINT
+from .rotations import lengths as vector_lengths
 
 #: Root-relative coordinates of the training body stay within about 110 cm (hands overhead).
 DEFAULT_COORDINATE_SCALE_CM = 120.0
@@ -24,7 +25,7 @@ def bone_lengths(
 ) -> npt.NDArray[np.float64]:
     """(..., joints, 3) -> (..., joints) distance of each joint from its parent (0 for the root)."""
     p = np.maximum(parents, 0)
-    lengths = np.linalg.norm(joint_positions - joint_positions[..., p, :], axis=-1)
+    lengths = vector_lengths(joint_positions - joint_positions[..., p, :])
     return np.where(parents < 0, 0.0, lengths)
 
 

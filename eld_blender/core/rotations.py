@@ -112,7 +112,7 @@ def matrix_to_euler(matrices: FloatArray, order: str, reference: FloatArray | No
 def quaternion_to_matrix(quaternions: FloatArray) -> FloatArray:
     """(..., 4) quaternions (w, x, y, z), normalised here -> (..., 3, 3)."""
     q = np.asarray(quaternions, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = q / lengths(q)[..., None]
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     out = np.empty(q.shape[:-1] + (3, 3))
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)
@@ -174,12 +174,19 @@ def matrix_to_quaternion(matrices: FloatArray, reference: FloatArray | None = No
     diag = np.stack([trace, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
     best = np.argmax(diag, axis=-1)
     q = np.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = q / lengths(q)[..., None]
     if reference is None:
         sign = np.where(q[..., :1] < 0, -1.0, 1.0)
     else:
         sign = np.where(np.sum(q * np.asarray(reference), axis=-1, keepdims=True) < 0, -1.0, 1.0)
     return q * sign
+
+
+def lengths(vectors: FloatArray) -> FloatArray:
+    """Euclidean length over the last axis, (..., n) -> (...): as ``np.linalg.norm(v, axis=-1)``,
+    about three times faster on stacks of 3-vectors."""
+    vectors = np.asarray(vectors, dtype=np.float64)
+    return np.sqrt(np.einsum("...k,...k->...", vectors, vectors))
 
 
 def times_fixed(batch: FloatArray, matrix: FloatArray) -> FloatArray:
@@ -196,8 +203,8 @@ def rotation_between(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatA
     """
     a = np.asarray(from_vectors, dtype=np.float64)
     b = np.asarray(to_vectors, dtype=np.float64)
-    na = np.linalg.norm(a, axis=-1, keepdims=True)
-    nb = np.linalg.norm(b, axis=-1, keepdims=True)
+    na = lengths(a)[..., None]
+    nb = lengths(b)[..., None]
     valid = (na[..., 0] > 1e-12) & (nb[..., 0] > 1e-12)
     a = a / np.where(na > 1e-12, na, 1.0)
     b = b / np.where(nb > 1e-12, nb, 1.0)
