@@ -49,6 +49,7 @@ DEFAULTS = dict(
     ablate="",  # comma-separated changes to undo from the config, for ablations: see ABLATIONS
     init="",  # a checkpoint of the same config to start from (fine-tuning); "" trains from scratch
     relative_floor_cm=2.0,  # the relative loss's floor (see RELATIVE_FLOOR); smaller weighs small jitter more
+    fast_motion=0.0,  # the augmentation's fastest playback (Augment.fast); 0: the config's own
 )
 # Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
 ABLATIONS = {
@@ -168,6 +169,8 @@ def train(args: argparse.Namespace) -> dict:
         cfg = replace(cfg, dropout=choices["dropout"])
     for name in filter(None, args.ablate.split(",")):
         cfg, choices = ABLATIONS[name](cfg, choices)
+    if args.fast_motion:
+        choices = dict(choices, augment=replace(choices["augment"], fast=args.fast_motion))
     limit = 2 if args.smoke else None
     t0 = time.time()
     train_takes = load_split(args.data_dir, SPLIT["train"], limit=limit)

@@ -33,13 +33,12 @@ def frame_blocks(
     n_frames: int, threads: int = 1, most: int = CHUNK_FRAMES, fewest: int = MIN_THREAD_FRAMES
 ) -> list[slice]:
     """Consecutive blocks covering ``n_frames`` (or any other rows): at most ``most`` each, of
-    equal size, and with several threads a multiple of their number, so that the threads finish
-    together; a block of its own thread has at least ``fewest``."""
-    workers = worker_count(threads)
+    equal size, and, when they are shared among threads, a multiple of the threads used, so that
+    the threads finish together; no thread is given blocks under ``fewest`` rows."""
     count = max(1, -(-n_frames // most))
-    if workers > 1 and n_frames >= 2 * fewest:
-        count = max(count, min(workers, n_frames // fewest))
-        count = -(-count // workers) * workers
+    parallel = min(worker_count(threads), n_frames // max(1, fewest))
+    if parallel > 1:
+        count = -(-count // parallel) * parallel
     edges = np.linspace(0, n_frames, count + 1).round().astype(int)
     return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 

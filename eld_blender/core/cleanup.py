@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .blocks import CHUNK_FRAMES, frame_blocks, map_blocks
+from .blocks import frame_blocks, map_blocks
 from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
@@ -53,9 +53,6 @@ class CleanupResult:
     cleaned_positions: npt.NDArray[np.float64]  # (frames, 22, 3) model joints after solving
     missing: npt.NDArray[np.bool_]  # (frames, 22) what went in as missing
     summary: dict = field(default_factory=dict)
-
-
-__all__ = ["CHUNK_FRAMES"]  # the pose stages work in blocks of frames (core.blocks)
 
 
 def model_joint_positions(
