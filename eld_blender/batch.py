@@ -387,7 +387,9 @@ def _worker_command(options: Options) -> list[str]:
 def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, skip: bool, progress) -> list[dict]:
     """Files handed out one at a time to ``jobs - 1`` worker processes and to this process itself,
     which takes BVH files only (their path is pure numpy, safe in a thread beside the pipes) and so
-    needs no start-up of its own. A dead worker's file fails and a new worker starts."""
+    needs no start-up of its own; once it has none left to take (at once, for a library of .fbx and
+    .blend files or with --plots), one more worker takes its place. A dead worker's file fails and
+    a new worker starts."""
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -414,13 +416,19 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
                     return pending.pop(i)
         return None
 
+    wake_read, wake_write = os.pipe()  # the local lane says here that it is done
+    selector.register(wake_read, selectors.EVENT_READ, None)
+
     def local_worker():
-        while (picked := take(local=True)) is not None:
-            index, (path, target) = picked
-            record = process_file(path, target, options, skip)
-            with lock:
-                results[index] = record
-                progress.update(record)
+        try:
+            while (picked := take(local=True)) is not None:
+                index, (path, target) = picked
+                record = process_file(path, target, options, skip)
+                with lock:
+                    results[index] = record
+                    progress.update(record)
+        finally:
+            os.write(wake_write, b"!")
 
     def start():
         proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
@@ -457,6 +465,15 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
     here.start()
     while selector.get_map():
         for key, _ in selector.select():
+            if key.fd == wake_read:  # this process has no file left it may take: a worker takes its lane
+                selector.unregister(wake_read)
+                os.close(wake_read)
+                os.close(wake_write)
+                with lock:
+                    more = bool(pending)
+                if more:
+                    start()
+                continue
             state = key.data
             chunk = os.read(key.fd, 65536)  # raw reads: a buffered readline would hide lines from select()
             if chunk:

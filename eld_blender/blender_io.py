@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .core.blocks import frame_blocks, map_blocks
+from .core.cleanup import POSE_CACHE_FRAMES
 from .core.geometry import mode_to_rotations, rotations_to_mode
 from .core.jointset import MODEL_JOINTS, JointMap, ResolvedJointMap
 from .core.skeleton import Skeleton
@@ -406,7 +407,11 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
         ~keyed["rotation"] | nan_rot,
         ~keyed["location"] | nan_loc,
         reasons,
-        {(name, prop, index): keys for (name, prop), ch in channels.items() for index, keys in ch.keys.items()},
+        # Kept for the write plan, which then need not read them again; long takes let them go
+        # (at 100,000 frames they would hold some 200 MB through the cleanup).
+        {(name, prop, index): keys for (name, prop), ch in channels.items() for index, keys in ch.keys.items()}
+        if n_frames <= POSE_CACHE_FRAMES
+        else {},
     )
 
 
@@ -598,7 +603,7 @@ def plan_write(
 ) -> list[_CurveWrite]:
     """Every curve's new keys, computed before anything is written (raises on non-finite values)."""
     fcurves = action_fcurves(obj)
-    channels, _ = _bone_channels(fcurves, take.rig.bone_names, read_keys=False)  # _plan_curve reads its own
+    channels, _ = _bone_channels(fcurves, take.rig.bone_names, read_keys=False)  # keys: take.curve_keys
     plans = []
     in_mode = {}
     for mode in {take.rig.rotation_modes[k] for k in bones}:  # one conversion per rotation mode

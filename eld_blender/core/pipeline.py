@@ -173,6 +173,7 @@ def denoise_positions(
     Batches of at most ``batch_windows`` windows go to ``run_model`` from up to ``threads`` threads
     at once (0: one per core)."""
     inputs, frames = window_inputs(joint_positions, missing_mask, settings, body_scale)
-    batches = frame_blocks(len(inputs), threads, most=batch_windows, fewest=1)
-    outputs = np.concatenate(map_blocks(lambda batch: np.asarray(run_model(inputs[batch])), batches, threads))
+    # Each run holds only its own batch's activations: one per core, however many cores.
+    batches = frame_blocks(len(inputs), threads, most=batch_windows, fewest=1, limit=0)
+    outputs = np.concatenate(map_blocks(lambda batch: np.asarray(run_model(inputs[batch])), batches, threads, limit=0))
     return window_outputs_to_positions(outputs, frames, settings, body_scale)
