@@ -68,9 +68,10 @@ class Augment:
     mirror: bool = False  # swap left and right (and x), half the time
     bone_scale: float = 0.0  # per-bone length factor in [1 - s, 1 + s], the same on both sides
     speed: float = 0.0  # play faster or slower by a factor in [1 - s, 1 + s]
-    # Half the windows play faster still, by a factor log-uniform in [1, fast] (0: off): the
+    # A share of the windows play faster still, by a factor log-uniform in [1, fast] (0: off): the
     # training subjects walk, while running and jumping move three to four times as fast.
     fast: float = 0.0
+    fast_share: float = 0.5
 
 
 def _rescale_bones(positions: npt.NDArray, factors: npt.NDArray) -> npt.NDArray:
@@ -84,7 +85,7 @@ def _rescale_bones(positions: npt.NDArray, factors: npt.NDArray) -> npt.NDArray:
 def sample_window(take: Take, start: int, window: int, aug: Augment, rng: np.random.Generator) -> npt.NDArray:
     """A clean window (window, 22, 3) starting at ``start``, augmented."""
     speed = 1.0 + rng.uniform(-aug.speed, aug.speed) if aug.speed else 1.0
-    if aug.fast and rng.random() < 0.5:
+    if aug.fast and rng.random() < aug.fast_share:
         speed = float(np.exp(rng.uniform(0.0, np.log(aug.fast))))
     length = min(len(take.positions), max(2, int(round(window * speed))))
     start = min(start, len(take.positions) - length)

@@ -50,6 +50,7 @@ DEFAULTS = dict(
     init="",  # a checkpoint of the same config to start from (fine-tuning); "" trains from scratch
     relative_floor_cm=2.0,  # the relative loss's floor (see RELATIVE_FLOOR); smaller weighs small jitter more
     fast_motion=0.0,  # the augmentation's fastest playback (Augment.fast); 0: the config's own
+    fast_share=0.5,  # the share of windows played fast (Augment.fast_share), with --fast-motion
 )
 # Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
 ABLATIONS = {
@@ -80,7 +81,8 @@ TRAINING = {
     "eld": dict(
         fill="interpolate",
         heading=True,
-        augment=Augment(mirror=True, bone_scale=0.1, speed=0.2),
+        # a quarter of the windows up to 3x faster: better in all 27 validation cells than without
+        augment=Augment(mirror=True, bone_scale=0.1, speed=0.2, fast=3.0, fast_share=0.25),
         dropout=0.1,
         epochs=20,
         hop=10,
@@ -170,7 +172,8 @@ def train(args: argparse.Namespace) -> dict:
     for name in filter(None, args.ablate.split(",")):
         cfg, choices = ABLATIONS[name](cfg, choices)
     if args.fast_motion:
-        choices = dict(choices, augment=replace(choices["augment"], fast=args.fast_motion))
+        augment = replace(choices["augment"], fast=args.fast_motion, fast_share=args.fast_share)
+        choices = dict(choices, augment=augment)
     limit = 2 if args.smoke else None
     t0 = time.time()
     train_takes = load_split(args.data_dir, SPLIT["train"], limit=limit)

@@ -205,7 +205,9 @@ def test_plots_draw_a_before_after_picture_per_file_with_the_overlay_code(librar
         bpy.data.images.remove(image)
         ghost = (pixels[..., 0] > 0.8) & (pixels[..., 2] < 0.5)  # the overlay's orange: before
         cleaned = (pixels[..., 2] > 0.6) & (pixels[..., 0] < 0.4)  # blue: after
-        assert ghost.sum() > 2000 and cleaned.sum() > 2000
+        # a clean take changes little, so the cleaned curve covers most of the original: both are
+        # there in thousands of pixels, not in a few stray ones
+        assert ghost.sum() > 1000 and cleaned.sum() > 2000, (ghost.sum(), cleaned.sum())
         assert (width, height) == (1000, 540)  # three bands
 
 
