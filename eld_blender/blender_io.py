@@ -418,9 +418,8 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
 def _read_fast(obj, rig: Rig, channels, frames, threads: int = 1):
     n_frames, n_bones = len(frames), len(rig.bone_names)
     rotations = np.empty((n_frames, n_bones, 3, 3), dtype=ROTATION_DTYPE)
-    translations = np.zeros((n_frames, n_bones, 3), dtype=ROTATION_DTYPE)
-    nan_rows = {"location": np.zeros((n_frames, n_bones), bool), "rotation": np.zeros((n_frames, n_bones), bool)}
-    values_per_bone = []
+    locations, values_per_bone = [], []  # per bone, stacked once at the end
+    nan_rows = {"location": [], "rotation": []}
     first = frames[0]
     for k, name in enumerate(rig.bone_names):
         pbone = obj.pose.bones[name]
@@ -434,11 +433,12 @@ def _read_fast(obj, rig: Rig, channels, frames, threads: int = 1):
                     start = int(np.searchsorted(keys[:, 0], first - 1e-6))
                     values[:, index] = keys[start : start + n_frames, 1]
             values, bad = _fill_nan_rows(values)
-            nan_rows["location" if prop == "location" else "rotation"][:, k] |= bad
+            nan_rows["location" if prop == "location" else "rotation"].append(bad)
             if prop == "location":
-                translations[:, k] = 0.0 if rig.connected[k] else values
+                locations.append(np.zeros_like(values) if rig.connected[k] else values)
             else:
                 values_per_bone.append(values.astype(ROTATION_DTYPE))
+    translations = np.stack(locations, axis=1).astype(ROTATION_DTYPE)
     for mode in set(rig.rotation_modes):  # one conversion per rotation mode, all its bones at once
         bones = [k for k, m in enumerate(rig.rotation_modes) if m == mode]
         stacked = np.stack([values_per_bone[k] for k in bones], axis=1)  # (frames, bones, 3 or 4)
@@ -447,7 +447,8 @@ def _read_fast(obj, rig: Rig, channels, frames, threads: int = 1):
             rotations[block, bones] = mode_to_rotations(stacked[block], mode)
 
         map_blocks(convert, frame_blocks(n_frames, threads), threads)  # in blocks: small temporaries
-    return rotations, translations, values_per_bone, nan_rows["rotation"], nan_rows["location"]
+    nan_rotation, nan_location = (np.stack(nan_rows[kind], axis=1) for kind in ("rotation", "location"))
+    return rotations, translations, values_per_bone, nan_rotation, nan_location
 
 
 def _read_evaluated(obj, rig: Rig, frames):

@@ -171,8 +171,12 @@ def clean_take(
     stretched = np.zeros_like(missing)
     cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
     if options.fill_gaps:
-        spikes = detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit) & ~missing
-        stretched = bone_length_violations(positions, rest_lengths) & ~missing
+        spikes, stretched = map_blocks(  # the two checks side by side
+            lambda check: check() & ~missing,
+            [lambda: detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit),
+             lambda: bone_length_violations(positions, rest_lengths)],
+            options.threads,
+        )  # fmt: skip
         missing = missing | spikes | stretched
     elif (missing_keys & joint_map.mapped[None]).any():
         frames = np.flatnonzero(missing_keys.any(axis=1))

@@ -33,17 +33,20 @@ def project_bone_lengths(
 ) -> npt.NDArray[np.float64]:
     """Move each child joint onto the sphere of its rest length around its (already moved) parent,
     in hierarchy order. A joint sitting exactly on its parent, or missing (NaN), stays where it is."""
-    out = np.array(joint_positions, dtype=np.float64, copy=True)
-    for j in range(out.shape[1]):
+    # joint-major (joints, frames, 3): each joint's frames contiguous; returned as a (frames, ...) view
+    source = np.empty((joint_positions.shape[1], joint_positions.shape[0], 3))
+    source[...] = np.swapaxes(joint_positions, 0, 1)
+    out = source.copy()
+    for j in range(out.shape[0]):
         p = parents[j]
         if p < 0 or not np.isfinite(rest_lengths[j]):
             continue
-        direction = joint_positions[:, j] - out[:, p]
+        direction = source[j] - out[p]
         norm = lengths(direction)[..., None]
         usable = norm > 1e-9  # False for NaN and for a joint sitting on its parent
         unit = direction / np.where(usable, norm, 1.0)
-        out[:, j] = np.where(usable, out[:, p] + unit * rest_lengths[j], joint_positions[:, j])
-    return out
+        out[j] = np.where(usable, out[p] + unit * rest_lengths[j], source[j])
+    return np.swapaxes(out, 0, 1)
 
 
 def _controlled_targets(skeleton: Skeleton, head_target_of: dict[int, list[int]]) -> dict[int, list[int]]:
