@@ -131,11 +131,15 @@ def window_inputs(
         windows = (windows.reshape(len(windows), -1, 3) @ np.swapaxes(turns, -1, -2)).reshape(windows.shape)
     else:
         turns = np.broadcast_to(np.eye(3), (len(windows), 3, 3)).copy()
-    windows = np.where(np.isfinite(windows), windows, 0.0)  # "zero" fill: the paper's M ⊙ X
-    channels = [windows.reshape(len(windows), settings.window, -1)]
+    n_windows, n_values = len(windows), windows.shape[2] * 3
+    n_channels = n_values + (missing.shape[1] if settings.mask_input else 0)
+    inputs = np.empty((n_windows, settings.window, n_channels), dtype=np.float32)  # written once, in place
+    inputs[..., :n_values] = windows.reshape(n_windows, settings.window, n_values)
+    values_part = inputs[..., :n_values]
+    np.copyto(values_part, 0.0, where=~np.isfinite(values_part))  # "zero" fill: the paper's M ⊙ X
     if settings.mask_input:
-        channels.append(split_windows(missing.astype(np.float64), settings.window, settings.hop))
-    return np.concatenate(channels, axis=-1).astype(np.float32), WindowFrames(root, turns, centres)
+        inputs[..., n_values:] = split_windows(missing.astype(np.float32), settings.window, settings.hop)
+    return inputs, WindowFrames(root, turns, centres)
 
 
 def window_outputs_to_positions(
