@@ -239,11 +239,12 @@ def frame_range(obj: bpy.types.Object, mode: str, custom: tuple[int, int] = (1, 
     return first, last
 
 
-def _curve_keys(fcurve) -> npt.NDArray[np.float64]:
+def _curve_keys(fcurve) -> npt.NDArray[np.float32]:
+    """(keys, 2) frame and value, as Blender stores them (float32: whole frames are exact)."""
     n = len(fcurve.keyframe_points)
     co = np.empty(2 * n, dtype=np.float32)
     fcurve.keyframe_points.foreach_get("co", co)
-    return co.reshape(n, 2).astype(np.float64)
+    return co.reshape(n, 2)
 
 
 @dataclass
@@ -251,7 +252,7 @@ class _Channel:
     """One bone property's F-curves, by array index, with their keys read once."""
 
     curves: dict[int, object] = field(default_factory=dict)
-    keys: dict[int, npt.NDArray[np.float64]] = field(default_factory=dict)  # (keys, 2) frame, value
+    keys: dict[int, npt.NDArray[np.float32]] = field(default_factory=dict)  # (keys, 2) frame, value
 
 
 def _bone_channels(
@@ -438,7 +439,7 @@ def _read_fast(obj, rig: Rig, channels, frames, threads: int = 1):
                 locations.append(np.zeros_like(values) if rig.connected[k] else values)
             else:
                 values_per_bone.append(values.astype(ROTATION_DTYPE))
-    translations = np.stack(locations, axis=1).astype(ROTATION_DTYPE)
+    translations = np.stack(locations, axis=1, dtype=ROTATION_DTYPE)
     for mode in set(rig.rotation_modes):  # one conversion per rotation mode, all its bones at once
         bones = [k for k, m in enumerate(rig.rotation_modes) if m == mode]
         stacked = np.stack([values_per_bone[k] for k in bones], axis=1)  # (frames, bones, 3 or 4)
