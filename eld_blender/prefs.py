@@ -1,4 +1,4 @@
-"""Add-on preferences: the inference thread count and an optional model file of the user's own."""
+"""Add-on preferences: the thread count (inference and pose stages) and an optional model file of the user's own."""
 
 import bpy
 
