@@ -62,8 +62,9 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
     out[missing_mask] = np.nan
     joints = range(out.shape[1]) if mode == "interpolate" else [ROOT_JOINT]
     frames = np.arange(len(out))
+    usable = ~missing_mask & np.all(np.isfinite(out), axis=-1)  # (frames, joints)
     for j in joints:  # loops over joints, vectorised over frames
-        known = ~missing_mask[:, j] & np.all(np.isfinite(out[:, j]), axis=-1)
+        known = usable[:, j]
         if known.all():
             continue
         if not known.any():

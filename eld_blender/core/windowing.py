@@ -60,13 +60,12 @@ def blend_windows(windows: npt.NDArray, n_frames: int, hop: int) -> npt.NDArray[
     if len(starts) != n_windows:
         raise ValueError(f"{n_windows} windows do not fit {n_frames} frames (window {window}, hop {hop})")
     weights = _crossfade_weights(starts, window, n_frames)
-    frame_index = starts[:, None] + np.arange(window)[None, :]
-    inside = frame_index < n_frames  # padding of a short take is dropped
-    flat_index = frame_index[inside]
-    flat_weights = weights[inside]
     tail_shape = windows.shape[2:]
-    flat_values = windows[inside].reshape(len(flat_index), -1)
-    total = np.zeros((n_frames, flat_values.shape[1]))
-    np.add.at(total, flat_index, flat_values * flat_weights[:, None])
-    weight_sum = np.bincount(flat_index, weights=flat_weights, minlength=n_frames)
+    values = windows.reshape(n_windows, window, -1)
+    total = np.zeros((n_frames, values.shape[2]))
+    weight_sum = np.zeros(n_frames)
+    for w, start in enumerate(starts):  # loops over windows, not frames; a short take's padding is dropped
+        length = min(window, n_frames - int(start))
+        total[start : start + length] += values[w, :length] * weights[w, :length, None]
+        weight_sum[start : start + length] += weights[w, :length]
     return (total / weight_sum[:, None]).reshape((n_frames,) + tail_shape)
