@@ -9,7 +9,8 @@ timed by its fastest run (as ``timeit`` does: on a shared machine the slower run
 neighbours); the stages printed are those of the operator's fastest run.
 With ``--memory-frames N`` (default 100,000) a second take of N frames is denoised and the extra
 memory measured: the peak of numpy/Python allocations during the operator (tracemalloc) and the
-growth of the process's peak resident size. Last line: one JSON object.
+peak resident size during the operator over the resident size just before it (the kernel's peak
+is reset first, so that the 10,000-frame run before it does not hide it). Last line: one JSON object.
 
     .venv/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000]
 """
@@ -18,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import shutil
 import sys
 import tempfile
@@ -89,8 +89,24 @@ def butterworth_seconds(bpy, obj, action) -> float:
     return seconds
 
 
+def _status_mb(field: str) -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024.0  # kB
+    raise KeyError(field)
+
+
+def reset_peak_rss() -> float:
+    """The resident size now, in MB, with the kernel's peak (VmHWM) reset to it: the peak read
+    afterwards is that of what runs next, not of anything before (Linux 4.0+ ``clear_refs``)."""
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    return _status_mb("VmRSS")
+
+
 def peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux reports kB
+    return _status_mb("VmHWM")
 
 
 def main(argv=None) -> int:
@@ -143,7 +159,7 @@ def main(argv=None) -> int:
         )
         if args.memory_frames:
             obj, _ = import_take(bpy, joined_take(args.memory_frames), work)
-            rss_before = peak_rss_mb()
+            rss_before = reset_peak_rss()
             tracemalloc.start()
             big = denoise_armature(obj, keep_original=False)
             _, peak = tracemalloc.get_traced_memory()

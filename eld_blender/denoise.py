@@ -192,6 +192,8 @@ def denoise_armature(
             joint_map=joint_map,
         )
 
+        # The plan needs the rotation values as read, not the matrices: let them go (155 MB at 100,000 frames).
+        take.rotations = take.translations = None
         write_location = [k for k in bones if rig.skeleton.parents[k] < 0]
         plans = blender_io.plan_write(
             obj, take, result.rotations, result.translations, bones, write_location, threads=threads

@@ -95,6 +95,10 @@ def _load(path: str, mtime: float, threads: int) -> Denoiser:
     options = ort.SessionOptions()
     options.intra_op_num_threads = 1  # the threads run whole batches side by side (see the top)
     options.inter_op_num_threads = 1
+    # No arena: onnxruntime's CPU arena keeps the peak of every run's activations for the session's
+    # life (580 MB after a 100,000-frame take, two runs side by side); without it each run gives its
+    # memory back, at no measurable cost in speed.
+    options.enable_cpu_mem_arena = False
     try:
         session = ort.InferenceSession(path, sess_options=options, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own exception types for corrupt files

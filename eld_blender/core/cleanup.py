@@ -199,6 +199,7 @@ def clean_take(
     stage("enforce")
 
     targets = cleaned @ Z_UP_TO_Y_UP
+    del positions, cleaned  # long takes: two (frames, 22, 3) arrays fewer held through the solve
     new_rot = np.empty_like(rotations)
     new_trans = np.empty_like(translations)
     result_world = np.empty_like(world)
@@ -214,6 +215,7 @@ def clean_take(
         result_world[block] = points @ top[:3, :3].T + top[:3, 3]
 
     map_blocks(solve, list(range(len(blocks))), options.threads)
+    del targets, poses
     stage("solve")
     change = lengths(result_world - world)[:, joint_map.mapped]  # (frames, mapped joints)
     change = np.where(np.isfinite(change), change, 0.0)

@@ -171,7 +171,7 @@ def denoise_positions(
     run_model: Callable[[npt.NDArray[np.float32]], npt.NDArray],
     settings: PipelineSettings,
     body_scale: float = 1.0,
-    batch_windows: int = 64,
+    batch_windows: int = 32,
     threads: int = 1,
 ) -> npt.NDArray[np.float64]:
     """The whole pipeline: ``run_model`` maps (batch, window, channels) float32 to (batch, window, 3J).
