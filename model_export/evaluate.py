@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from eld_blender.core.bvh import read_bvh
+from eld_blender.core.cleanup import detect_faults
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES, read_index, take_model_positions
 from eld_blender.core.corruption import add_jitter_cm, add_jitter_snr, add_spikes, gap_mask, random_occlusion_mask
 from eld_blender.core.geometry import motion_from_pose, solve_pose
@@ -127,7 +128,10 @@ def clean_rigged(case: RiggedCase, denoiser) -> np.ndarray:
     rotations solved from the noisy pose -> joints (frames, 22, 3) cm."""
     translations, rotations = local_transforms(case.noisy)
     positions = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
-    cleaned = denoiser.denoise(positions, case.missing, case.rest_lengths, enforce_bone_lengths=True)
+    cm_per_unit = 1.0 / denoiser.body_scale(case.rest_lengths)
+    spikes, stretched = detect_faults(positions, case.missing, case.rest_lengths, cm_per_unit)  # Fill Gaps
+    missing = case.missing | spikes | stretched
+    cleaned = denoiser.denoise(positions, missing, case.rest_lengths, enforce_bone_lengths=True)
     resolved = CMU_BVH_JOINT_MAP.resolve(case.noisy.skeleton.joint_names)
     new_rot, new_trans = solve_pose(case.noisy.skeleton, rotations, translations, cleaned, resolved)
     return skeleton_model_positions(case.noisy.skeleton, new_rot, new_trans, CMU_BVH_JOINT_MAP)
@@ -159,8 +163,19 @@ def load_takes(data_dir: str, subjects: set[str] | None, quick: bool):
     return takes
 
 
+def addon_missing(noisy, missing, denoiser, rest_lengths) -> np.ndarray:
+    """What the add-on hands its model as missing (Fill Gaps, on by default): the lost joints and
+    the spikes it detects. Its other check, bones off their rest length by 10%, is for rigs (where
+    bones are rigid unless translation keys stretch them) and is left out here: the protocols
+    jitter free joint positions, so every short bone would fail it."""
+    cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
+    spikes, _ = detect_faults(noisy, missing, rest_lengths, cm_per_unit, check_bone_lengths=False)
+    return missing | spikes
+
+
 def run_methods(noisy, missing, fps, rest_lengths, params, models):
-    """method name -> estimate (frames, joints, 3)."""
+    """method name -> estimate (frames, joints, 3). A model marked as the add-on's own runs as the
+    add-on runs it: detected spikes go in as missing, rest bone lengths are enforced after."""
     out = {"noisy": baselines.linear_fill(noisy)}
     for name, (function, _) in baselines.METHODS.items():
         out[name] = (
@@ -168,8 +183,9 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models):
             if name != "butterworth"
             else function(noisy, fps=fps, **params.get(name, {}))
         )
-    for label, (denoiser, enforce) in models.items():
-        out[label] = denoiser.denoise(noisy, missing, rest_lengths, enforce_bone_lengths=enforce)
+    for label, (denoiser, addon) in models.items():
+        given = addon_missing(noisy, missing, denoiser, rest_lengths) if addon else missing
+        out[label] = denoiser.denoise(noisy, given, rest_lengths, enforce_bone_lengths=addon)
     return out
 
 
@@ -218,7 +234,7 @@ def evaluate(args) -> list[dict]:
     models = {}
     for path in model_paths:
         denoiser = load_model(path)
-        models[denoiser.name] = (denoiser, denoiser.name == "eld")  # the add-on's default path enforces lengths
+        models[denoiser.name] = (denoiser, denoiser.name == "eld")  # the add-on's default runs as the add-on does
     subjects = set(args.subjects.split(",")) if args.subjects else None
     takes = load_takes(args.data, subjects, args.quick)
     protocols = [p for p in PROTOCOLS if not args.quick or p.name in QUICK]

@@ -54,7 +54,30 @@ class ELDConfig:
     # widths (frames); the decoder mixes them per frame and joint (softmax weights) and adds a
     # correction. The encoder also sees each scale's residual, which shows the noise level. () = off.
     smoothing_scales: tuple[float, ...] = ()
+    # More tracks, Gaussian-weighted local polynomial fits of these widths (see GaussianBank):
+    # local-linear ones are the same Gaussian inside the window and stay exact for straight-line
+    # motion up to its ends, where a plain Gaussian over the replicate-padded window makes a moving
+    # joint's track lag behind it; local-quadratic ones are sharper in frequency, like
+    # Savitzky-Golay, and keep peaks that a Gaussian of the same width flattens.
+    linear_scales: tuple[float, ...] = ()
+    quadratic_scales: tuple[float, ...] = ()
+    # The encoder sees the residuals of these tracks too (False: of the plain Gaussians only; the
+    # local fits are then choices for the mix alone).
+    fit_residual_inputs: bool = True
+    # The mix's logits are multiplied by this. Adam moves each weight by about its learning rate a
+    # step, whatever the gradient, so a gain lets the choice among many tracks be learned faster:
+    # with 12 tracks and a gain of 1 the mix stayed near uniform (every width in every cell).
+    mix_gain: float = 1.0
     bra_hidden: int = 512  # bra only: GRU width
+
+    @property
+    def n_tracks(self) -> int:
+        return len(self.smoothing_scales) + len(self.linear_scales) + len(self.quadratic_scales)
+
+    @property
+    def n_residual_inputs(self) -> int:
+        """How many tracks' residuals the encoder sees beside the pose."""
+        return self.n_tracks if self.fit_residual_inputs else len(self.smoothing_scales)
 
     @property
     def n_inputs(self) -> int:
@@ -70,7 +93,7 @@ class ELDConfig:
     @classmethod
     def from_dict(cls, values: dict) -> ELDConfig:
         values = dict(values)
-        for key in ("encoder_dims", "decoder_dims", "smoothing_scales"):
+        for key in ("encoder_dims", "decoder_dims", "smoothing_scales", "linear_scales", "quadratic_scales"):
             if key in values:
                 values[key] = tuple(values[key])
         return cls(**values)
@@ -78,7 +101,16 @@ class ELDConfig:
 
 CONFIGS: dict[str, ELDConfig] = {
     "eld_paper": ELDConfig(),
-    "eld": ELDConfig(bidirectional=True, mask_input=True, residual=True, smoothing_scales=(0.5, 1.5, 3.0, 6.0, 12.0)),
+    "eld": ELDConfig(
+        bidirectional=True,
+        mask_input=True,
+        residual=True,
+        smoothing_scales=(0.5, 1.5, 3.0, 6.0, 12.0),
+        linear_scales=(1.5, 3.0, 6.0, 12.0),
+        quadratic_scales=(4.0, 8.0, 16.0),
+        fit_residual_inputs=False,
+        mix_gain=10.0,
+    ),
     "bra": ELDConfig(arch="bra", mask_input=False, residual=False),
 }
 
@@ -128,41 +160,70 @@ class LSTNet(nn.Module):
 
 
 class GaussianBank(nn.Module):
-    """Fixed Gaussian smoothing of each channel over time at several widths (replicate padding).
+    """Fixed Gaussian smoothing of each channel over time at several widths: the ``tracks``.
+
+    Each track is a pair (sigma in frames, degree). Degree 0 is a plain Gaussian over the
+    replicate-padded window. Degree 1 and 2 are Gaussian-weighted local polynomial regression
+    (kernel regression): at frame t, a line (or parabola) is fitted to the window's frames with
+    weights exp(-(s - t)^2 / 2 sigma^2), |s - t| <= 3 sigma, and its value at t is the output.
+    Inside the window degree 1 is the same Gaussian; near the ends it stays exact for straight-line
+    motion, where replicate padding makes a moving joint's track lag (at 3 m/s and sigma 6 frames,
+    centimetres). Degree 2 keeps peaks, like Savitzky-Golay.
 
     Smoothing a window of fixed length is one linear map over its frames, so it is applied as a
-    (scales x frames, frames) matrix product: the same numbers as a grouped convolution over the
-    replicate-padded window, about six times faster in onnxruntime (one GEMM instead of a
-    depthwise convolution with 73 taps). The matrix holds no trained weights and is not saved.
+    (tracks x frames, frames) matrix product: the same numbers as a grouped convolution over the
+    replicate-padded window for degree 0, about six times faster in onnxruntime (one GEMM instead of
+    a depthwise convolution with 73 taps). The matrix holds no trained weights and is not saved.
     """
 
-    def __init__(self, scales: tuple[float, ...], channels: int, frames: int):
+    def __init__(
+        self,
+        scales: tuple[float, ...],
+        channels: int,
+        frames: int,
+        linear_scales: tuple[float, ...] = (),
+        quadratic_scales: tuple[float, ...] = (),
+    ):
         super().__init__()
-        radius = int(round(3 * max(scales)))
-        t = torch.arange(-radius, radius + 1, dtype=torch.float32)
-        kernels = []
-        for sigma in scales:
-            k = torch.exp(-0.5 * (t / sigma) ** 2)
-            kernels.append(k / k.sum())
-        self.register_buffer("kernels", torch.stack(kernels), persistent=False)  # (scales, taps)
-        self.radius, self.channels, self.n_scales, self.frames = radius, channels, len(scales), frames
+        self.tracks = tuple(
+            (float(sigma), degree)
+            for degree, widths in enumerate((scales, linear_scales, quadratic_scales))
+            for sigma in widths
+        )
+        # the plain Gaussians all have the taps of the widest one, as the bank always had
+        self.radius = int(round(3 * max(scales or linear_scales or quadratic_scales)))
+        self.channels, self.n_scales, self.frames = channels, len(self.tracks), frames
         self.register_buffer("matrix", self.smoothing_matrix(frames), persistent=False)
 
+    def track_matrix(self, sigma: float, degree: int, frames: int) -> torch.Tensor:
+        """(frames, frames): row t holds the weights of the track's output at frame t."""
+        radius = self.radius if degree == 0 else int(round(3 * sigma))
+        offsets = torch.arange(-radius, radius + 1, dtype=torch.float64)
+        kernel = torch.exp(-0.5 * (offsets / sigma) ** 2)
+        t = torch.arange(frames)
+        if degree == 0:  # replicate padding: tap d of output frame t reads input frame clamp(t + d - radius)
+            source = (t[:, None] + torch.arange(len(offsets))[None, :] - radius).clamp(0, frames - 1)
+            weights = (kernel / kernel.sum()).expand(frames, len(offsets)).contiguous()
+            return torch.zeros(frames, frames, dtype=torch.float64).scatter_add_(1, source, weights)
+        d = (t[None, :] - t[:, None]).to(torch.float64)  # (output frame, input frame) offsets
+        w = torch.where(d.abs() <= radius, torch.exp(-0.5 * (d / sigma) ** 2), torch.zeros_like(d))
+        basis = torch.stack([d**k for k in range(degree + 1)], dim=-1)  # (frames, frames, degree + 1)
+        normal = torch.einsum("tsk,ts,tsl->tkl", basis, w, basis)  # weighted least squares, per frame
+        e0 = torch.zeros(frames, degree + 1, 1, dtype=torch.float64)
+        e0[:, 0] = 1.0
+        coefficients = torch.linalg.solve(normal, e0)[..., 0]  # (frames, degree + 1)
+        return torch.einsum("tk,tsk,ts->ts", coefficients, basis, w)
+
     def smoothing_matrix(self, frames: int) -> torch.Tensor:
-        """(scales * frames, frames): row (s, t) holds the weights of scale s's output at frame t."""
-        taps = self.kernels.shape[1]
-        # replicate padding: tap d of output frame t reads input frame clamp(t + d - radius)
-        source = (torch.arange(frames)[:, None] + torch.arange(taps)[None, :] - self.radius).clamp(0, frames - 1)
-        matrix = torch.zeros(self.n_scales, frames, frames)
-        for s in range(self.n_scales):
-            matrix[s].scatter_add_(1, source, self.kernels[s].expand(frames, taps).contiguous())
-        return matrix.reshape(self.n_scales * frames, frames)
+        """(tracks * frames, frames): row (k, t) holds the weights of track k's output at frame t."""
+        rows = [self.track_matrix(sigma, degree, frames) for sigma, degree in self.tracks]
+        return torch.cat(rows).to(torch.float32)
 
     def forward(self, pose: torch.Tensor) -> torch.Tensor:  # (batch, frames, channels)
         b, t, c = pose.shape
         matrix = self.matrix if t == self.frames else self.smoothing_matrix(t).to(pose)
-        y = torch.matmul(matrix, pose)  # (batch, scales * frames, channels)
-        return y.reshape(b, self.n_scales, t, c).permute(0, 2, 1, 3)  # (batch, frames, scales, channels)
+        y = torch.matmul(matrix, pose)  # (batch, tracks * frames, channels)
+        return y.reshape(b, self.n_scales, t, c).permute(0, 2, 1, 3)  # (batch, frames, tracks, channels)
 
 
 class ELD(nn.Module):
@@ -171,9 +232,13 @@ class ELD(nn.Module):
     def __init__(self, cfg: ELDConfig):
         super().__init__()
         self.cfg = cfg
-        n_scales = len(cfg.smoothing_scales)
-        self.bank = GaussianBank(cfg.smoothing_scales, cfg.n_outputs, cfg.window) if n_scales else None
-        n_features = cfg.n_inputs + n_scales * cfg.n_outputs
+        n_scales = cfg.n_tracks
+        self.bank = (
+            GaussianBank(cfg.smoothing_scales, cfg.n_outputs, cfg.window, cfg.linear_scales, cfg.quadratic_scales)
+            if n_scales
+            else None
+        )
+        n_features = cfg.n_inputs + cfg.n_residual_inputs * cfg.n_outputs
         extra_out = n_scales * cfg.n_joints
         if cfg.arch == "eld":
             self.encoder = _mlp([n_features, *cfg.encoder_dims], cfg.dropout, last_activation=True)
@@ -196,7 +261,8 @@ class ELD(nn.Module):
         smooth = None
         if self.bank is not None:
             smooth = self.bank(pose)  # (batch, frames, scales, 3J)
-            x = torch.cat([x, (pose.unsqueeze(2) - smooth).flatten(2)], dim=-1)
+            seen = smooth[:, :, : cfg.n_residual_inputs]
+            x = torch.cat([x, (pose.unsqueeze(2) - seen).flatten(2)], dim=-1)
         h = self.encoder(x)
         if self.cfg.arch == "bra":
             h, _ = self.temporal(h)
@@ -206,9 +272,11 @@ class ELD(nn.Module):
         correction = y[..., : cfg.n_outputs]
         if smooth is not None:  # per frame and joint, a softmax mix of the smoothed tracks
             b, t = y.shape[:2]
-            logits = y[..., cfg.n_outputs :].reshape(b, t, len(cfg.smoothing_scales), cfg.n_joints, 1)
+            logits = y[..., cfg.n_outputs :].reshape(b, t, cfg.n_tracks, cfg.n_joints, 1)
+            if cfg.mix_gain != 1.0:
+                logits = logits * cfg.mix_gain
             weights = torch.softmax(logits, dim=2)
-            tracks = smooth.reshape(b, t, len(cfg.smoothing_scales), cfg.n_joints, 3)
+            tracks = smooth.reshape(b, t, cfg.n_tracks, cfg.n_joints, 3)
             return (weights * tracks).sum(dim=2).reshape(b, t, -1) + correction
         if cfg.residual:  # a correction to the gap-filled input; a tanh here would squash large poses
             return pose + correction

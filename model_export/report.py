@@ -72,7 +72,8 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
         "(`model_export/evaluate.py --subjects 02,05`). Errors in cm on the 22 model joints; RMSE is eq. 5 "
         "(per coordinate), BLE eq. 6 (summed over the 21 bones, averaged over frames). Baselines were tuned "
         "per protocol on the validation subjects (09, 12) and saved in `model_export/baselines.json`. "
-        "`eld` runs as the add-on runs it (model, then rest bone lengths enforced); `eld_paper` and `bra` "
+        "`eld` runs as the add-on runs it (the spikes its Fill Gaps detects go in as missing, then the model, "
+        "then rest bone lengths enforced); `eld_paper` and `bra` "
         "are the raw network outputs. Gaps are filled linearly for `noisy` and the smoothers.",
         "",
     ]

@@ -54,7 +54,8 @@ DEFAULTS = dict(
 )
 # Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
 ABLATIONS = {
-    "no_bank": lambda cfg, ch: (replace(cfg, smoothing_scales=()), ch),
+    "no_bank": lambda cfg, ch: (replace(cfg, smoothing_scales=(), linear_scales=(), quadratic_scales=()), ch),
+    "plain_bank": lambda cfg, ch: (replace(cfg, linear_scales=(), quadratic_scales=()), ch),
     "no_heading": lambda cfg, ch: (cfg, dict(ch, heading=False)),
     "no_augment": lambda cfg, ch: (cfg, dict(ch, augment=Augment())),
     "no_relative": lambda cfg, ch: (cfg, dict(ch, relative_loss=False)),

@@ -171,12 +171,7 @@ def clean_take(
     stretched = np.zeros_like(missing)
     cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
     if options.fill_gaps:
-        spikes, stretched = map_blocks(  # the two checks side by side
-            lambda check: check() & ~missing,
-            [lambda: detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit),
-             lambda: bone_length_violations(positions, rest_lengths)],
-            options.threads,
-        )  # fmt: skip
+        spikes, stretched = detect_faults(positions, missing, rest_lengths, cm_per_unit, options.threads)
         missing = missing | spikes | stretched
     elif (missing_keys & joint_map.mapped[None]).any():
         frames = np.flatnonzero(missing_keys.any(axis=1))
@@ -236,6 +231,23 @@ def clean_take(
     stage("measure")
     summary["seconds"] = timings
     return CleanupResult(new_rot, new_trans, world, result_world, missing, summary)
+
+
+def detect_faults(
+    positions: npt.NDArray,  # (frames, 22, 3) model joints, NaN where missing
+    missing: npt.NDArray[np.bool_],  # (frames, 22) already known to be missing
+    rest_lengths: npt.NDArray,  # (22,) in the positions' units
+    cm_per_unit: float = 1.0,
+    threads: int = 1,
+    check_bone_lengths: bool = True,
+) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
+    """What Fill Gaps adds to ``missing``: (spikes, stretched bones), each (frames, 22), neither
+    marking a joint already missing. The two checks run side by side."""
+    checks = [lambda: detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit)]
+    if check_bone_lengths:
+        checks.append(lambda: bone_length_violations(positions, rest_lengths))
+    found = map_blocks(lambda check: check() & ~missing, checks, threads)
+    return found[0], (found[1] if check_bone_lengths else np.zeros_like(found[0]))
 
 
 def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDArray[np.float64]:

@@ -42,3 +42,24 @@ def test_stretched_bones_mark_their_child_joint(cmu_dir):
     violations = bone_length_violations(stretched, rest)
     assert set(np.flatnonzero(violations.any(axis=0))) <= {7, 8}  # the elbow and, through it, the wrist's bone
     assert violations[50:60, 7].all() and not violations[:50].any() and not violations[60:].any()
+
+
+def test_fill_gaps_faults_leave_known_missing_joints_alone_and_can_skip_the_bone_check(cmu_dir):
+    """``detect_faults`` is what Fill Gaps adds to the missing joints (the cleanup and the
+    evaluation's add-on path both call it): spikes and stretched bones, never a joint already
+    missing; without the bone check only spikes."""
+    from eld_blender.core.cleanup import detect_faults
+
+    positions, _ = take_model_positions(cmu_dir / "02_01.bvh")
+    rest = bone_lengths(positions[:1])[0]
+    noisy, planted = add_spikes(positions, np.random.default_rng(5), rate=0.005, magnitude_cm=20.0)
+    noisy[50:60, 7] += np.array([0.0, 8.0, 0.0])  # a stretched elbow
+    missing = np.zeros(planted.shape, bool)
+    missing[:, 3] = True  # the neck lost throughout
+    spikes, stretched = detect_faults(noisy, missing, rest, threads=2)
+    assert (spikes & planted).sum() >= 0.9 * (planted & ~missing).sum()  # 31 of 33 here
+    assert not (spikes & missing).any() and not (stretched & missing).any()
+    assert stretched[50:60, 7].all()
+    spikes_only, none = detect_faults(noisy, missing, rest, check_bone_lengths=False)
+    np.testing.assert_array_equal(spikes_only, spikes)
+    assert not none.any()

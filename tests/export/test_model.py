@@ -1,5 +1,7 @@
 """The torch ELD: the paper's architecture as `eld_paper`, and our reading of its LSTNet."""
 
+from dataclasses import replace
+
 import torch
 
 from model_export.model import CONFIGS, ELDConfig, GaussianBank, LSTNet, build
@@ -80,3 +82,49 @@ def test_smoothing_bank_matrix_is_the_replicate_padded_gaussian_convolution():
     # a constant track stays constant at every scale (the weights of each output sum to one)
     flat = torch.full((1, 120, 6), 2.5)
     assert torch.allclose(bank(flat), torch.full((1, 120, len(scales), 6), 2.5), atol=1e-5)
+
+
+def test_local_fit_tracks_follow_straight_lines_and_parabolas_to_the_window_ends():
+    """Local-linear tracks keep a joint moving at constant speed where it is, up to the window's
+    first and last frames, where the replicate-padded Gaussian lags behind it by centimetres;
+    local-quadratic tracks do so for constant acceleration. Inside the window the local-linear
+    track is the plain Gaussian of the same width."""
+    cfg = CONFIGS["eld"]
+    assert cfg.linear_scales and cfg.quadratic_scales
+    bank = GaussianBank(cfg.smoothing_scales, 3, cfg.window, cfg.linear_scales, cfg.quadratic_scales)
+    assert bank.n_scales == cfg.n_tracks
+    plain = GaussianBank(cfg.linear_scales, 3, cfg.window)
+    linear = slice(len(cfg.smoothing_scales), len(cfg.smoothing_scales) + len(cfg.linear_scales))
+    quadratic = slice(linear.stop, None)
+    t = torch.arange(cfg.window, dtype=torch.float32)[None, :, None]
+    running = 2.9 * t + torch.tensor([10.0, 95.0, -40.0])  # cm: 3.5 m/s at 120 fps, on each axis
+    out = bank(running)  # (1, frames, tracks, 3)
+    assert torch.allclose(out[:, :, linear], running.unsqueeze(2).expand_as(out[:, :, linear]), atol=1e-3)
+    lag = (plain(running)[0, 0, -1] - running[0, 0]).abs().max()  # the widest, at the first frame
+    assert lag > 5.0, lag  # what the replicate padding does: over 5 cm
+    throw = 0.02 * (t - 60.0) ** 2 - 1.5 * t  # constant acceleration
+    quad = bank(throw)[:, :, quadratic]
+    assert torch.allclose(quad, throw.unsqueeze(2).expand_as(quad), atol=2e-3)
+    widest = max(cfg.linear_scales)
+    inside = slice(int(3 * widest), cfg.window - int(3 * widest))
+    torch.testing.assert_close(out[:, inside, linear], plain(running)[:, inside], atol=2e-3, rtol=0)
+    # noise is still smoothed: a local-linear sigma-6 track keeps about a fifth of white noise
+    torch.manual_seed(3)
+    noise = torch.randn(64, cfg.window, 3)
+    kept = bank(noise)[:, 20:100, bank.tracks.index((6.0, 1))].std() / noise.std()
+    assert 0.1 < kept < 0.3, kept
+
+
+def test_the_default_model_mixes_every_track_but_its_encoder_sees_the_plain_residuals_only():
+    """Each residual fed to the encoder is 66 more noisy inputs: with the local fits' residuals too
+    (8 or 11 tracks) SNR 1 dB on the validation takes went from 3.7 cm to 4.4 and 5.1 cm."""
+    cfg = CONFIGS["eld"]
+    model = build(cfg).eval()
+    first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
+    assert first.in_features == 3 * 22 + 22 + len(cfg.smoothing_scales) * 66
+    last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
+    assert last.out_features == 66 + cfg.n_tracks * 22
+    wide = build(replace(cfg, fit_residual_inputs=True)).eval()
+    assert next(m for m in wide.encoder if isinstance(m, torch.nn.Linear)).in_features == 88 + cfg.n_tracks * 66
+    x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
+    assert model(x).shape == wide(x).shape == (2, cfg.window, 66)
