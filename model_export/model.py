@@ -52,7 +52,8 @@ class ELDConfig:
     residual: bool = False  # predict a correction added to the (gap-filled) input, not the pose; no tanh
     # Adaptive smoothing (ours): the gap-filled input is smoothed by fixed Gaussian kernels of these
     # widths (frames); the decoder mixes them per frame and joint (softmax weights) and adds a
-    # correction. The encoder also sees each scale's residual, which shows the noise level. () = off.
+    # correction. The encoder also sees each of these scales' residual, which shows the noise
+    # level. () = off.
     smoothing_scales: tuple[float, ...] = ()
     # More tracks, Gaussian-weighted local polynomial fits of these widths (see GaussianBank):
     # local-linear ones are the same Gaussian inside the window and stay exact for straight-line

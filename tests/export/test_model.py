@@ -116,8 +116,8 @@ def test_local_fit_tracks_follow_straight_lines_and_parabolas_to_the_window_ends
 
 
 def test_the_default_model_mixes_every_track_but_its_encoder_sees_the_plain_residuals_only():
-    """Each residual fed to the encoder is 66 more noisy inputs: with the local fits' residuals too
-    (8 or 11 tracks) SNR 1 dB on the validation takes went from 3.7 cm to 4.4 and 5.1 cm."""
+    """The encoder sees the plain Gaussians' residuals only (5 x 66 inputs, as the model before);
+    the mix chooses among all 12 tracks, its logits scaled by the gain."""
     cfg = CONFIGS["eld"]
     model = build(cfg).eval()
     first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
@@ -128,3 +128,13 @@ def test_the_default_model_mixes_every_track_but_its_encoder_sees_the_plain_resi
     assert next(m for m in wide.encoder if isinstance(m, torch.nn.Linear)).in_features == 88 + cfg.n_tracks * 66
     x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
     assert model(x).shape == wide(x).shape == (2, cfg.window, 66)
+    # the gain scales the logits: with the decoder's mix outputs set to one track's logit, the mix
+    # takes that track (softmax(10 x 1) over 12 puts 99.9% on it) and the output is that track
+    assert cfg.mix_gain == 10.0
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+        chosen = cfg.n_tracks - 1  # the widest local-quadratic
+        last.bias[66 + chosen * 22 : 66 + (chosen + 1) * 22] = 1.0
+        track = model.bank(x[..., :66])[:, :, chosen]
+    torch.testing.assert_close(model(x), track, atol=2e-3 * track.abs().max().item(), rtol=0)
