@@ -62,13 +62,15 @@ class Denoiser:
         rest_lengths_cm: npt.NDArray | None = None,  # (22,) the rig's rest bone lengths
         enforce_bone_lengths: bool = True,
     ) -> npt.NDArray[np.float64]:
-        """Cleaned positions: windowed inference, then (optionally) rest bone lengths enforced."""
+        """Cleaned positions: windowed inference, then (optionally) rest bone lengths enforced, the
+        missing joints (the model's guesses) taking the corrections from the seen ones."""
         scale = self.body_scale(rest_lengths_cm)
         cleaned = denoise_positions(
             joint_positions, missing_mask, self.run_windows, self.settings, scale, threads=self.threads
         )
         if enforce_bone_lengths and rest_lengths_cm is not None:
-            cleaned = project_bone_lengths(cleaned, np.asarray(rest_lengths_cm))
+            guessed = np.asarray(missing_mask, dtype=bool) | ~np.all(np.isfinite(joint_positions), axis=-1)
+            cleaned = project_bone_lengths(cleaned, np.asarray(rest_lengths_cm), free=guessed)
         return cleaned
 
 

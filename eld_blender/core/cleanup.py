@@ -189,7 +189,7 @@ def clean_take(
         known = ~missing[..., None] & np.isfinite(positions)
         cleaned = np.where(known, positions + options.strength * (cleaned - positions), cleaned)
         if options.enforce_bone_lengths:
-            cleaned = project_bone_lengths(cleaned, rest_lengths)
+            cleaned = project_bone_lengths(cleaned, rest_lengths, free=missing)
     cleaned[:, unmapped] = np.nan  # nothing to aim for: those bones keep their rotations
     stage("enforce")
 

@@ -25,22 +25,65 @@ from .rotations import (
 )
 from .skeleton import Motion, Skeleton, forward_kinematics, tail_positions
 
+#: Sweeps of the relaxation that :func:`project_bone_lengths` runs before its exact pass. On the
+#: validation takes (the shipped model), against the exact pass alone: random occlusions
+#: 1.04 -> 0.55 cm, 60-frame knee gaps 1.33 -> 1.05 cm, 1 cm jitter 0.402 -> 0.372 cm. 3, 10 and 20
+#: sweeps give 0.556, 0.546 and 0.544 cm on the occlusions; each costs about 7 ms per 10,000 frames.
+RELAX_SWEEPS = 5
+#: How far a seen joint moves, against a missing one (1): almost not at all.
+SEEN_SHARE = 1e-3
+
 
 def project_bone_lengths(
     joint_positions: npt.NDArray,  # (frames, joints, 3)
     rest_lengths: npt.NDArray,  # (joints,) distance to the parent, cm
     parents: npt.NDArray[np.int64] = MODEL_PARENTS,
+    free: npt.NDArray[np.bool_] | None = None,  # (frames, joints) joints that were missing: guessed
+    sweeps: int = RELAX_SWEEPS,
 ) -> npt.NDArray[np.float64]:
-    """Move each child joint onto the sphere of its rest length around its (already moved) parent,
-    in hierarchy order. A joint sitting exactly on its parent, or missing (NaN), stays where it is."""
+    """Joints at their rest distances from their parents, moved as little as the guesses allow.
+
+    First ``sweeps`` sweeps of relaxation over the bones: each bone's length error is taken out by
+    moving both its ends along it, shared by how free each end is. A joint in ``free`` (missing, so
+    the model guessed it) takes nearly all of it from a seen neighbour, and two seen joints (the
+    root too) share it equally. Then the exact pass: each child onto the sphere of its rest
+    length around its (already moved) parent, in hierarchy order. So a lost knee is put where it
+    fits between the seen hip and ankle, instead of the seen ankle being dragged after the guessed
+    knee, which the exact pass alone does. ``sweeps=0`` is the exact pass alone. A joint sitting
+    exactly on its parent, or missing (NaN), stays where it is and moves no neighbour."""
     # joint-major (joints, frames, 3): each joint's frames contiguous; returned as a (frames, ...) view
     source = np.empty((joint_positions.shape[1], joint_positions.shape[0], 3))
     source[...] = np.swapaxes(joint_positions, 0, 1)
+    bones = [j for j in range(source.shape[0]) if parents[j] >= 0 and np.isfinite(rest_lengths[j])]
+    if sweeps > 0 and bones:
+        finite = np.all(np.isfinite(source), axis=-1)  # (joints, frames)
+        lost = ~finite
+        source[lost] = 0.0  # while relaxing: bones touching a NaN joint are left out (valid = 0)
+        share = np.full(finite.shape, SEEN_SHARE)
+        if free is not None:
+            share[np.swapaxes(np.asarray(free, dtype=bool), 0, 1)] = 1.0
+        parts = {}  # per bone: (how much of the error the child takes, the parent's), 0 where invalid
+        for j in bones:
+            p = parents[j]
+            valid = finite[j] & finite[p]
+            child = np.where(valid, share[j] / (share[j] + share[p]), 0.0)
+            parts[j] = (child, np.where(valid, 1.0 - child, 0.0))
+        step = np.empty(source.shape[1:])
+        for _ in range(sweeps):
+            for j in bones:  # loops over bones, vectorised over frames
+                p = parents[j]
+                np.subtract(source[j], source[p], out=step)
+                norm = lengths(step)
+                error = (norm - rest_lengths[j]) / np.maximum(norm, 1e-9)  # a joint on its parent: no move
+                error[norm <= 1e-9] = 0.0
+                child, parent = parts[j]
+                source[p] += step * (error * parent)[:, None]
+                step *= (error * child)[:, None]
+                source[j] -= step
+        source[lost] = np.nan
     out = source.copy()
-    for j in range(out.shape[0]):
+    for j in bones:
         p = parents[j]
-        if p < 0 or not np.isfinite(rest_lengths[j]):
-            continue
         direction = source[j] - out[p]
         norm = lengths(direction)[..., None]
         usable = norm > 1e-9  # False for NaN and for a joint sitting on its parent

@@ -181,3 +181,37 @@ def test_axis_angle_keeps_the_sign_of_the_original_keys():
     original = np.array([[-0.3, 1.0, 0.0, 0.0], [0.2, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, -1.0]])
     back = rotations_to_mode(mode_to_rotations(original, "AXIS_ANGLE"), "AXIS_ANGLE", original)
     np.testing.assert_allclose(back, original, atol=1e-12)
+
+
+def test_a_lost_knee_is_fitted_between_the_seen_hip_and_ankle(cmu_dir):
+    """The model's guess for a missing knee is off; the seen hip and ankle are right. Enforcing the
+    rest lengths must move the guessed knee, not drag the seen ankle and foot after it (which the
+    exact pass alone, ``sweeps=0``, does)."""
+    motion, t, r = _take(cmu_dir, "02_01.bvh")
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)
+    rest = bone_lengths(truth[:1])[0]
+    knee = MODEL_JOINTS.index("rShin")
+    below = [MODEL_JOINTS.index(n) for n in ("rFoot", "rFoot_end")]
+    guessed = truth.copy()
+    guessed[:, knee] += np.array([4.0, -3.0, 5.0])  # cm, a 7 cm miss
+    lost = np.zeros(truth.shape[:2], bool)
+    lost[:, knee] = True
+    fitted = project_bone_lengths(guessed, rest, free=lost)
+    dragged = project_bone_lengths(guessed, rest, free=lost, sweeps=0)
+    np.testing.assert_allclose(bone_lengths(fitted), np.broadcast_to(rest, (len(truth), 22)), atol=1e-9)
+    assert rmse_cm(fitted[:, below], truth[:, below]) < 0.3  # the seen ankle and toe stay put
+    assert rmse_cm(dragged[:, below], truth[:, below]) > 0.8  # measured 1.09 cm
+    assert rmse_cm(fitted[:, [knee]], truth[:, [knee]]) < rmse_cm(guessed[:, [knee]], truth[:, [knee]])
+    others = [j for j in range(22) if j != knee and j not in below]
+    assert np.abs(fitted[:, others] - truth[:, others]).max() < 0.02  # the rest of the body all but untouched
+
+
+def test_relaxation_leaves_nan_joints_alone():
+    positions = np.random.default_rng(2).normal(size=(50, 22, 3)) * 20
+    positions[7, 5] = np.nan
+    free = np.zeros((50, 22), bool)
+    free[:, 10:14] = True
+    out = project_bone_lengths(positions, np.full(22, 10.0), free=free)
+    assert np.isnan(out[7, 5]).all() and np.isfinite(np.delete(out, 5, axis=1)).all()
+    lengths = bone_lengths(out)
+    np.testing.assert_allclose(lengths[:7, 1:], 10.0, atol=1e-9)  # the other frames: every bone at rest
