@@ -109,7 +109,6 @@ CONFIGS: dict[str, ELDConfig] = {
         smoothing_scales=(0.5, 1.5, 3.0, 6.0, 12.0),
         linear_scales=(1.5, 3.0, 6.0, 12.0),
         quadratic_scales=(4.0, 8.0, 16.0),
-        fit_residual_inputs=False,
         mix_gain=10.0,
     ),
     "bra": ELDConfig(arch="bra", mask_input=False, residual=False),

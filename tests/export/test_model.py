@@ -115,19 +115,20 @@ def test_local_fit_tracks_follow_straight_lines_and_parabolas_to_the_window_ends
     assert 0.1 < kept < 0.3, kept
 
 
-def test_the_default_model_mixes_every_track_but_its_encoder_sees_the_plain_residuals_only():
-    """The encoder sees the plain Gaussians' residuals only (5 x 66 inputs, as the model before);
-    the mix chooses among all 12 tracks, its logits scaled by the gain."""
+def test_the_default_model_mixes_every_track_and_its_encoder_sees_every_residual():
+    """The encoder sees every track's residual (12 x 66 inputs beside the pose and the mask; with
+    ``fit_residual_inputs`` off, the plain Gaussians' only); the mix chooses among all 12 tracks,
+    its logits scaled by the gain."""
     cfg = CONFIGS["eld"]
     model = build(cfg).eval()
     first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
-    assert first.in_features == 3 * 22 + 22 + len(cfg.smoothing_scales) * 66
+    assert first.in_features == 3 * 22 + 22 + cfg.n_tracks * 66
     last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
     assert last.out_features == 66 + cfg.n_tracks * 22
-    wide = build(replace(cfg, fit_residual_inputs=True)).eval()
-    assert next(m for m in wide.encoder if isinstance(m, torch.nn.Linear)).in_features == 88 + cfg.n_tracks * 66
+    narrow = build(replace(cfg, fit_residual_inputs=False)).eval()
+    assert next(m for m in narrow.encoder if isinstance(m, torch.nn.Linear)).in_features == 88 + 5 * 66
     x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
-    assert model(x).shape == wide(x).shape == (2, cfg.window, 66)
+    assert model(x).shape == narrow(x).shape == (2, cfg.window, 66)
     # the gain scales the logits: with the decoder's mix outputs set to one track's logit, the mix
     # takes that track (softmax(10 x 1) over 12 puts 99.9% on it) and the output is that track
     assert cfg.mix_gain == 10.0
