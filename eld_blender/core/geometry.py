@@ -27,9 +27,9 @@ from .skeleton import Motion, Skeleton, forward_kinematics, tail_positions
 
 #: Sweeps of the relaxation that :func:`project_bone_lengths` runs before its exact pass. On the
 #: validation takes (the model shipped before the one that sees every residual), against the exact
-#: pass alone: random occlusions
-#: 1.04 -> 0.55 cm, 60-frame knee gaps 1.33 -> 1.05 cm, 1 cm jitter 0.402 -> 0.372 cm. 3, 10 and 20
-#: sweeps give 0.556, 0.546 and 0.544 cm on the occlusions; each costs about 7 ms per 10,000 frames.
+#: pass alone: random occlusions 1.04 -> 0.55 cm, 60-frame knee gaps 1.33 -> 1.05 cm, 1 cm jitter
+#: 0.402 -> 0.372 cm. 3, 10 and 20 sweeps give 0.556, 0.546 and 0.544 cm on the occlusions; each
+#: sweep costs about 7 ms per 10,000 frames.
 RELAX_SWEEPS = 5
 #: How far a seen joint moves, against a missing one (1): almost not at all.
 SEEN_SHARE = 1e-3
