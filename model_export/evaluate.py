@@ -128,9 +128,7 @@ def clean_rigged(case: RiggedCase, denoiser) -> np.ndarray:
     rotations solved from the noisy pose -> joints (frames, 22, 3) cm."""
     translations, rotations = local_transforms(case.noisy)
     positions = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
-    cm_per_unit = 1.0 / denoiser.body_scale(case.rest_lengths)
-    spikes, stretched = detect_faults(positions, case.missing, case.rest_lengths, cm_per_unit)  # Fill Gaps
-    missing = case.missing | spikes | stretched
+    missing = addon_missing(positions, case.missing, denoiser, case.rest_lengths, check_bone_lengths=True)
     cleaned = denoiser.denoise(positions, missing, case.rest_lengths, enforce_bone_lengths=True)
     resolved = CMU_BVH_JOINT_MAP.resolve(case.noisy.skeleton.joint_names)
     new_rot, new_trans = solve_pose(case.noisy.skeleton, rotations, translations, cleaned, resolved)
@@ -163,14 +161,16 @@ def load_takes(data_dir: str, subjects: set[str] | None, quick: bool):
     return takes
 
 
-def addon_missing(noisy, missing, denoiser, rest_lengths) -> np.ndarray:
+def addon_missing(positions, missing, denoiser, rest_lengths, check_bone_lengths=False) -> np.ndarray:
     """What the add-on hands its model as missing (Fill Gaps, on by default): the lost joints and
     the spikes it detects. Its other check, bones off their rest length by 10%, is for rigs (where
-    bones are rigid unless translation keys stretch them) and is left out here: the protocols
-    jitter free joint positions, so every short bone would fail it."""
+    bones are rigid unless translation keys stretch them): a rigged take turns it on, and the
+    protocols leave it out, since they jitter free joint positions and every short bone would fail it."""
     cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
-    spikes, _ = detect_faults(noisy, missing, rest_lengths, cm_per_unit, check_bone_lengths=False)
-    return missing | spikes
+    spikes, stretched = detect_faults(
+        positions, missing, rest_lengths, cm_per_unit, check_bone_lengths=check_bone_lengths
+    )
+    return missing | spikes | stretched
 
 
 def run_methods(noisy, missing, fps, rest_lengths, params, models):

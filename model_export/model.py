@@ -232,14 +232,13 @@ class ELD(nn.Module):
     def __init__(self, cfg: ELDConfig):
         super().__init__()
         self.cfg = cfg
-        n_scales = cfg.n_tracks
         self.bank = (
             GaussianBank(cfg.smoothing_scales, cfg.n_outputs, cfg.window, cfg.linear_scales, cfg.quadratic_scales)
-            if n_scales
+            if cfg.n_tracks
             else None
         )
         n_features = cfg.n_inputs + cfg.n_residual_inputs * cfg.n_outputs
-        extra_out = n_scales * cfg.n_joints
+        extra_out = cfg.n_tracks * cfg.n_joints
         if cfg.arch == "eld":
             self.encoder = _mlp([n_features, *cfg.encoder_dims], cfg.dropout, last_activation=True)
             self.temporal = LSTNet(cfg, cfg.encoder_dims[-1])
@@ -260,7 +259,7 @@ class ELD(nn.Module):
         pose = x[..., : cfg.n_outputs]
         smooth = None
         if self.bank is not None:
-            smooth = self.bank(pose)  # (batch, frames, scales, 3J)
+            smooth = self.bank(pose)  # (batch, frames, tracks, 3J)
             seen = smooth[:, :, : cfg.n_residual_inputs]
             x = torch.cat([x, (pose.unsqueeze(2) - seen).flatten(2)], dim=-1)
         h = self.encoder(x)
