@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import binary_dilation
 
 from eld_blender.core.bvh import read_bvh
 from eld_blender.core.cleanup import detect_faults
@@ -54,6 +55,13 @@ DEFAULT_MODELS = (
 )
 WRISTS = [MODEL_JOINTS.index("rHand"), MODEL_JOINTS.index("lHand")]
 FAST_TYPES = ("boxing", "martial")
+#: A reference joint faster than this is a capture glitch, not motion. Outside the dance set the
+#: fastest joint of the 52 takes moves at 20.8 m/s (a toe in 09_12), a martial-arts kick at 13.8;
+#: eight dance takes of subject 05 spin the right leg about the hip at up to 107 m/s.
+GLITCH_SPEED_MPS = 25.0
+#: frames either side of a glitch frame that are not scored either (the spin's slow turn-around
+#: frames, where the reference is just as wrong)
+GLITCH_MARGIN_FRAMES = 3
 
 
 @dataclass(frozen=True)
@@ -161,6 +169,21 @@ def load_takes(data_dir: str, subjects: set[str] | None, quick: bool):
     return takes
 
 
+def reference_glitches(
+    truth: np.ndarray, fps: float, max_speed_mps: float = GLITCH_SPEED_MPS, margin: int = GLITCH_MARGIN_FRAMES
+) -> np.ndarray:
+    """(frames,) True where the clean reference itself is a capture glitch: a joint moves faster than
+    ``max_speed_mps`` into or out of the frame, and ``margin`` frames either side. No method can be
+    right there (the true pose is unknown), so those frames are not scored, for every method alike."""
+    speed = np.linalg.norm(np.diff(truth, axis=0), axis=-1).max(axis=1) * fps / 100.0
+    fast = np.zeros(len(truth), dtype=bool)
+    fast[1:] |= speed > max_speed_mps
+    fast[:-1] |= speed > max_speed_mps
+    if margin and fast.any():
+        fast = binary_dilation(fast, iterations=margin)
+    return fast
+
+
 def addon_missing(positions, missing, denoiser, rest_lengths, check_bone_lengths=False) -> np.ndarray:
     """What the add-on hands its model as missing (Fill Gaps, on by default): the lost joints and
     the spikes it detects. Its other check, bones off their rest length by 10%, is for rigs (where
@@ -190,15 +213,21 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models):
 
 
 class Cell:
-    """Accumulates one (protocol, motion type, method) cell over takes."""
+    """Accumulates one (protocol, motion type, method) cell over takes, on the scored frames (those
+    whose reference is no capture glitch); the RMSE over every frame is kept beside."""
 
     def __init__(self):
-        self.sq = self.n = self.msq = self.mn = 0.0
-        self.ble = self.mpjpe = self.accel = self.frames = 0.0
+        self.sq = self.n = self.msq = self.mn = self.sq_all = self.n_all = 0.0
+        self.ble = self.mpjpe = self.accel = self.frames = self.acc_frames = self.excluded = 0.0
         self.speed_ratios = []
 
-    def add(self, estimate, truth, missing, fps):
-        diff = estimate - truth
+    def add(self, estimate, truth, missing, fps, glitches=None):
+        diff_all = estimate - truth
+        self.sq_all += float(np.sum(diff_all**2))
+        self.n_all += diff_all.size
+        scored = np.ones(len(truth), dtype=bool) if glitches is None else ~glitches
+        self.excluded += int(len(truth) - scored.sum())
+        estimate, truth, missing, diff = estimate[scored], truth[scored], missing[scored], diff_all[scored]
         frames = len(truth)
         self.sq += float(np.sum(diff**2))
         self.n += diff.size
@@ -208,10 +237,15 @@ class Cell:
         err = np.abs(bone_lengths(estimate, parents) - bone_lengths(truth, parents))[:, parents >= 0]
         self.ble += float(np.sum(err))
         self.mpjpe += float(np.sum(np.linalg.norm(diff, axis=-1))) / truth.shape[1]
+        # differences only across frames that were next to each other in the take
+        index = np.flatnonzero(scored)
+        step = np.diff(index) == 1
         acc = np.diff(estimate, 2, axis=0) - np.diff(truth, 2, axis=0)
+        acc = acc[step[1:] & step[:-1]]
         self.accel += float(np.sum(np.linalg.norm(acc, axis=-1))) / truth.shape[1] * fps * fps / 100.0
+        self.acc_frames += len(acc)
         self.frames += frames
-        peak = lambda p: np.max(np.linalg.norm(np.diff(p[:, WRISTS], axis=0), axis=-1))  # noqa: E731
+        peak = lambda p: np.max(np.linalg.norm(np.diff(p[:, WRISTS], axis=0)[step], axis=-1))  # noqa: E731
         self.speed_ratios.append(float(peak(estimate) / peak(truth)))
 
     def record(self) -> dict:
@@ -220,9 +254,11 @@ class Cell:
             masked_rmse_cm=float(np.sqrt(self.msq / self.mn)) if self.mn else None,
             ble_cm=self.ble / self.frames,
             mpjpe_cm=self.mpjpe / self.frames,
-            accel_error=self.accel / self.frames,
+            accel_error=self.accel / self.acc_frames,
             peak_speed_ratio=float(np.mean(self.speed_ratios)),
             n_windows=int(self.frames // 120),
+            rmse_every_frame_cm=float(np.sqrt(self.sq_all / self.n_all)),
+            glitch_frames=int(self.excluded),
         )
 
 
@@ -250,10 +286,12 @@ def evaluate(args) -> list[dict]:
         for name, _subject, motion_type, truth, fps in takes:
             noisy, missing = corrupt(truth, protocol, take_seed(name, protocol))
             rest = bone_lengths(truth[:1])[0]
+            glitches = reference_glitches(truth, fps)
             estimates = run_methods(noisy, missing, fps, rest, params.get(protocol.name, {}), models)
             for method, estimate in estimates.items():
                 for group in (motion_type, "all"):
-                    cells.setdefault((protocol.name, group, method), Cell()).add(estimate, truth, missing, fps)
+                    cell = cells.setdefault((protocol.name, group, method), Cell())
+                    cell.add(estimate, truth, missing, fps, glitches)
             if protocol.name == "gap120" and figure_case is None and motion_type == "walking":
                 figure_case = (name, truth, noisy, estimates)
         print(f"  {protocol.name}: {time.time() - start:.1f} s", flush=True)
@@ -388,8 +426,9 @@ def tune(args) -> dict:
                 for (noisy, _missing), (_n, _s, _m, truth, fps) in corrupted:
                     kwargs = {key: value, **({"fps": fps} if name == "butterworth" else {})}
                     est = function(noisy, **kwargs)
-                    sq += float(np.sum((est - truth) ** 2))
-                    n += truth.size
+                    scored = ~reference_glitches(truth, fps)
+                    sq += float(np.sum((est - truth)[scored] ** 2))
+                    n += truth[scored].size
                 scores.append(np.sqrt(sq / n))
             result[protocol.name][name] = {key: values[int(np.argmin(scores))]}
         print(f"  {protocol.name}: {result[protocol.name]}", flush=True)

@@ -12,8 +12,12 @@ import json
 import sys
 from pathlib import Path
 
+import onnx
 import torch
 
+from eld_blender.inference import shipped_model_path
+
+from .evaluate import GLITCH_MARGIN_FRAMES, GLITCH_SPEED_MPS
 from .train import TRAINING
 
 # The paper's Tables 1-4: motion -> setting -> (BRA, ERD, ELD)
@@ -49,6 +53,11 @@ PAPER_EPOCH_S = {
     "everyday": (1.833, 1.944, 1.092),
     "dancing": (0.775, 0.881, 0.475),
 }  # ELD, BRA, ERD
+MODEL_PATHS = {
+    "eld": Path(shipped_model_path("eld")),
+    "eld_paper": Path(shipped_model_path("eld_paper")),
+    "bra": Path(__file__).with_name("models") / "bra.onnx",
+}
 CLASSICAL = ("butterworth", "savgol", "gaussian", "pchip", "spline", "svt")
 LEARNED = ("bra", "eld_paper", "eld")
 
@@ -77,6 +86,17 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
         "are the raw network outputs. Gaps are filled linearly for `noisy` and the smoothers.",
         "",
     ]
+    glitches = {t: idx.get((protocols[0], t, "noisy"), {}).get("glitch_frames") for t in [*types, "all"]}
+    if any(glitches.values()):
+        frames = {t: idx[(protocols[0], t, "noisy")]["n_windows"] * 120 for t in glitches if glitches[t]}
+        lines += [
+            "Frames whose clean reference is a capture glitch are not scored, for any method: a joint faster "
+            f"than {GLITCH_SPEED_MPS:g} m/s (the fastest elsewhere in the 52 takes is 20.8 m/s), and "
+            f"{GLITCH_MARGIN_FRAMES} frames either side. Unscored: "
+            + ", ".join(f"{t} {glitches[t]} frames (of about {frames[t]})" for t in frames)
+            + ". The RMSE over every frame is in the last tables.",
+            "",
+        ]
 
     def table(metric, title, prots):
         out = [
@@ -173,6 +193,22 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
             "",
         ]
 
+    if any(glitches.values()) and all("rmse_every_frame_cm" in r for r in records):
+        lines += table(
+            "rmse_every_frame_cm",
+            "RMSE over every frame, the reference's glitches included (realistic corruptions)",
+            real,
+        )
+        lines += ["| protocol | motion | best classical | RMSE | eld RMSE | eld wins |", "|---|---|---|---|---|---|"]
+        for p in real:
+            for t in [t for t in (*types, "all") if glitches.get(t)]:
+                best = min((idx[(p, t, m)]["rmse_every_frame_cm"], m) for m in CLASSICAL if (p, t, m) in idx)
+                eld = idx[(p, t, "eld")]["rmse_every_frame_cm"]
+                lines.append(
+                    f"| {p} | {t} | {best[1]} | {best[0]:.2f} | {eld:.2f} | {'yes' if eld < best[0] else 'no'} |"
+                )
+        lines.append("")
+
     fast = [r for r in records if r["motion_type"] == "boxing" and r["protocol"] in ("snr20", "jitter1cm")]
     if fast:
         lines += [
@@ -198,23 +234,41 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
         ]
         paper = "; ".join(f"{k} {v[0]}/{v[1]}/{v[2]}" for k, v in PAPER_EPOCH_S.items())
         for name, ck in checkpoints.items():
-            hist = ck["history"]
-            seconds = sum(h["seconds"] for h in hist) / len(hist)
+            seconds = ck["epoch_seconds"]
             hop = ck["training"].get("hop") or TRAINING[ck["config_name"]]["hop"]
-            lines.append(f"| {name} | windows every {hop} frames | {seconds:.1f} | {len(hist)} | {paper} |")
+            mean = sum(seconds) / len(seconds)
+            lines.append(f"| {name} | windows every {hop} frames | {mean:.1f} | {len(seconds)} | {paper} |")
         lines.append("")
     return "\n".join(lines) + "\n"
+
+
+def training_records() -> dict[str, dict]:
+    """name -> config_name, training settings and seconds per epoch: from checkpoints/NAME.pt when it
+    is there, else from the shipped model's metadata (models exported before it was recorded have none)."""
+    out = {}
+    for name in ("eld", "eld_paper", "bra"):
+        path = Path("checkpoints") / f"{name}.pt"
+        if path.exists():
+            ck = torch.load(path, map_location="cpu", weights_only=False)
+            out[name] = dict(ck, epoch_seconds=[h["seconds"] for h in ck["history"]])
+            continue
+        model = MODEL_PATHS[name]
+        if not model.exists():
+            continue
+        meta = {p.key: p.value for p in onnx.load(str(model), load_external_data=False).metadata_props}
+        if "eld.epoch_seconds" in meta:
+            out[name] = dict(
+                config_name=meta["eld.config_name"],
+                training=json.loads(meta["eld.training"]),
+                epoch_seconds=json.loads(meta["eld.epoch_seconds"]),
+            )
+    return out
 
 
 def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     records = json.loads(Path(argv[0]).read_text())
-    checkpoints = {}
-    for name in ("eld", "eld_paper", "bra"):
-        path = Path("checkpoints") / f"{name}.pt"
-        if path.exists():
-            checkpoints[name] = torch.load(path, map_location="cpu", weights_only=False)
-    text = build(records, checkpoints)
+    text = build(records, training_records())
     out = Path(argv[1])
     previous = out.read_text() if out.exists() else ""
     marker = "<!-- reading -->"

@@ -3,6 +3,10 @@
 import json
 import os
 
+import numpy as np
+import pytest
+
+from eld_blender.core.cmu import take_model_positions
 from model_export import evaluate
 
 FIELDS = {
@@ -18,6 +22,8 @@ FIELDS = {
     "accel_error",
     "peak_speed_ratio",
     "n_windows",
+    "rmse_every_frame_cm",
+    "glitch_frames",
 }
 
 
@@ -42,3 +48,26 @@ def test_quick_evaluation_writes_results_and_baselines_beat_the_noise(cmu_dir, s
     assert cell[("snr10", "all", "noisy")]["n_windows"] == frames // 120
     table = (out / "results.md").read_text()
     assert "Table 1-2" in table and "Table 3-4" in table and "| butterworth |" in table
+
+
+@pytest.mark.parametrize("take", ["02_01.bvh", "09_01.bvh", "02_05.bvh.gz", "135_martial-acrnn07.bvh.gz", "05_03.bvh"])
+def test_real_motion_is_no_glitch(cmu_dir, take):
+    """Walking, running, boxing, a martial-arts kick (13.8 m/s at the toe) and a dance: all scored."""
+    positions, fps = take_model_positions(cmu_dir / take)
+    assert not evaluate.reference_glitches(positions, fps).any()
+
+
+def test_the_dance_takes_leg_spin_is_not_scored(cmu_dir):
+    """05_05's right leg spins about the hip at up to 86 m/s (frames 312-323): the reference is a
+    capture glitch there. Those frames, and only those, go unscored for every method."""
+    truth, fps = take_model_positions(cmu_dir / "05_05.bvh.gz")
+    glitches = evaluate.reference_glitches(truth, fps)
+    assert glitches[312:324].all()
+    assert glitches.sum() < 0.15 * len(truth)
+    wrong_there = np.where(glitches[:, None, None], truth + 50.0, truth)
+    missing = np.zeros(truth.shape[:2], bool)
+    cell = evaluate.Cell()
+    cell.add(wrong_there, truth, missing, fps, glitches)
+    record = cell.record()
+    assert record["rmse_cm"] == 0.0 and record["accel_error"] == 0.0
+    assert record["rmse_every_frame_cm"] > 10.0 and record["glitch_frames"] == glitches.sum()
