@@ -60,6 +60,7 @@ def metadata(checkpoint: dict, model_name: str) -> dict[str, str]:
         "eld.subjects": json.dumps(checkpoint["subjects"]),
         "eld.training": json.dumps({k: v for k, v in checkpoint["training"].items() if k != "data_dir"}),
         "eld.val_rmse_cm": str(next((h["val_rmse_cm"] for h in history if h["epoch"] == best), "")),
+        "eld.epoch_seconds": json.dumps([round(float(h["seconds"]), 2) for h in history]),
     }
 
 

@@ -64,6 +64,7 @@ ABLATIONS = {
     "causal": lambda cfg, ch: (replace(cfg, bidirectional=False), ch),
     "no_mask": lambda cfg, ch: (replace(cfg, mask_input=False), ch),
     "zero_fill": lambda cfg, ch: (cfg, dict(ch, fill="zero")),
+    "world_fill": lambda cfg, ch: (cfg, dict(ch, fill="interpolate")),  # gaps filled in world space
     "no_root_track": lambda cfg, ch: (cfg, dict(ch, root_track=False)),
 }
 # Per-config training choices beyond the model itself. The paper's settings (and the BRA comparator,
@@ -82,7 +83,9 @@ PAPER_TRAINING = dict(
 TRAINING = {
     "eld_paper": PAPER_TRAINING,
     "eld": dict(
-        fill="interpolate",
+        # gaps filled in each joint's offset from its parent: validation occlusions on running
+        # 0.94 -> 0.57 cm, 60-frame knee gaps 2.43 -> 0.92 cm, with the world-filled model as it was
+        fill="chain",
         heading=True,
         # a quarter of the windows up to 3x faster: better in all 27 validation cells than without
         augment=Augment(mirror=True, bone_scale=0.1, speed=0.2, fast=3.0, fast_share=0.25),

@@ -5,6 +5,8 @@ For each window of ``window`` frames (hop ``hop``):
 
 1. missing coordinates are filled: ``"zero"`` puts the paper's 0 in root-relative model space
    (M ⊙ X); ``"interpolate"`` fills each gap linearly in time from its ends (held at the take's ends);
+   ``"chain"`` does the same to each joint's offset from its parent, parents first, so that a lost
+   joint is carried along with the body (a knee lost to the take's end walks on with the hip);
 2. coordinates become root-relative and size-normalised (:class:`~.normalize.ModelSpace`);
 3. with ``heading`` on, each window is turned about the vertical so that the hips face +Z on
    average over it, and turned back after the model;
@@ -31,7 +33,7 @@ from .windowing import blend_windows, split_windows
 
 LEFT_HIP = MODEL_JOINTS.index("lThigh")
 RIGHT_HIP = MODEL_JOINTS.index("rThigh")
-FILL_MODES = ("zero", "interpolate")
+FILL_MODES = ("zero", "interpolate", "chain")
 
 
 @dataclass(frozen=True)
@@ -56,14 +58,16 @@ class PipelineSettings:
 
 
 def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool_], mode: str) -> npt.NDArray:
-    """Positions with missing joints filled in time (``"interpolate"``), or left NaN for ``"zero"``
-    except the root, which every mode interpolates (it anchors the root-relative frame)."""
+    """Positions with missing joints filled in time: ``"interpolate"`` interpolates the world position,
+    ``"chain"`` the offset from the (filled) parent, held at the take's ends. ``"zero"`` leaves them
+    NaN, except the root, which every mode interpolates (it anchors the root-relative frame). A joint
+    seen in no frame stays NaN."""
     out = np.array(joint_positions, dtype=np.float64, copy=True)
     out[missing_mask] = np.nan
-    joints = range(out.shape[1]) if mode == "interpolate" else [ROOT_JOINT]
+    joints = range(out.shape[1]) if mode != "zero" else [ROOT_JOINT]
     frames = np.arange(len(out))
     usable = ~missing_mask & np.all(np.isfinite(out), axis=-1)  # (frames, joints)
-    for j in joints:  # loops over joints, vectorised over frames
+    for j in joints:  # loops over joints (parents before children), vectorised over frames
         known = usable[:, j]
         if known.all():
             continue
@@ -71,8 +75,12 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
             if j == ROOT_JOINT:
                 raise ValueError("the root joint is missing in every frame")
             continue
+        parent = int(MODEL_PARENTS[j]) if mode == "chain" and j != ROOT_JOINT else -1
+        base = out[:, parent] if parent >= 0 and np.isfinite(out[:, parent]).all() else 0.0
+        offset = out[:, j] - base
         for axis in range(3):
-            out[:, j, axis] = np.interp(frames, frames[known], out[known, j, axis])
+            offset[:, axis] = np.interp(frames, frames[known], offset[known, axis])
+        out[:, j] = offset + base
     return out
 
 

@@ -56,7 +56,7 @@ def test_missing_leg_keys_are_filled_closer_than_blenders_interpolation(blender,
     cleaned = model_positions_in_blender(obj, frames)
     before, after = masked_rmse_cm(noisy, case.truth, lost), masked_rmse_cm(cleaned, case.truth, lost)
     print(f"lost leg joints: interpolated keys {before:.2f} cm, filled {after:.2f} cm")
-    assert after < 7.0 and after < 0.7 * before  # measured: 9.6 cm interpolated, 6.2 cm filled
+    assert after < 7.0 and after < 0.7 * before  # measured: 9.6 cm interpolated, 6.5 cm filled
     thigh = [fc for fc in fcurves(obj) if fc.data_path == 'pose.bones["lThigh"].rotation_euler']
     assert all(len(fc.keyframe_points) == len(frames) for fc in thigh)  # the gap is keyed again
     assert f'"gaps_filled": {3 * gaps.sum()}' in obj.eld_last_summary

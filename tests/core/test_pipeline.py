@@ -5,7 +5,7 @@ import pytest
 
 from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.corruption import gap_mask
-from eld_blender.core.jointset import LEFT_KNEE
+from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS
 from eld_blender.core.pipeline import (
     PipelineSettings,
     denoise_positions,
@@ -82,6 +82,40 @@ def test_fill_modes_and_mask_channels(dance):
     assert inputs.shape[-1] == 88 and np.isfinite(inputs).all()
     frames = np.flatnonzero(mask[:120, LEFT_KNEE])
     assert (inputs[0, frames, 66 + LEFT_KNEE] == 1).all() and (inputs[0, frames, 3 * LEFT_KNEE] == 0).all()
+
+
+def test_chain_fill_is_exact_for_a_body_that_only_translates(dance):
+    """The offset of a lost joint from its parent is what is interpolated: a pose carried along a
+    path is filled exactly, where interpolating world positions leaves the joint behind."""
+    pose = dance[200]
+    path = np.linspace(0.0, 300.0, 90)[:, None] * np.array([1.0, 0.0, 0.4])  # 3 m in 0.75 s
+    take = pose[None] + path[:, None]
+    mask = np.zeros(take.shape[:2], bool)
+    mask[30:60, MODEL_JOINTS.index("rShin")] = True  # inside the take
+    mask[50:, [MODEL_JOINTS.index("lThigh"), LEFT_KNEE]] = True  # a hip and its knee, to the end
+    holed = np.where(mask[..., None], np.nan, take)
+    chain = fill_missing(holed, mask, "chain")
+    assert np.abs(chain - take).max() < 1e-9
+    world = fill_missing(holed, mask, "interpolate")
+    assert np.abs(world - take).max() > 100.0  # the held knee is left a metre behind
+
+
+@pytest.mark.parametrize("take", ["09_01.bvh", "02_01.bvh"])
+def test_chain_fill_carries_a_joint_lost_to_the_end_with_the_body(cmu_dir, take):
+    """A right hip and knee lost for the last half second of a run or a walk (the take's end, so
+    nothing to interpolate towards): the knee stays within 30 cm, and under half the error of holding
+    its last world position."""
+    positions = take_model_positions(cmu_dir / take)[0]
+    knee = MODEL_JOINTS.index("rShin")
+    mask = np.zeros(positions.shape[:2], bool)
+    mask[-60:, [MODEL_JOINTS.index("rThigh"), knee]] = True
+    holed = np.where(mask[..., None], np.nan, positions)
+    errors = {
+        mode: np.linalg.norm(fill_missing(holed, mask, mode)[-60:, knee] - positions[-60:, knee], axis=-1)
+        for mode in ("chain", "interpolate")
+    }
+    assert errors["chain"].max() < 30.0
+    assert errors["chain"].mean() < 0.5 * errors["interpolate"].mean()
 
 
 def test_a_take_with_no_root_at_all_is_refused(dance):

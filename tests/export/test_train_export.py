@@ -33,6 +33,10 @@ def test_export_parity_and_metadata(smoke_checkpoint, tmp_path):
     assert json.loads(meta["eld.joint_names"]) == list(MODEL_JOINTS)
     assert meta["eld.window"] == "120" and meta["eld.name"] == "smoke"
     assert json.loads(meta["eld.subjects"])["test"] == ["02", "05"]
+    seconds = json.loads(meta["eld.epoch_seconds"])  # RESULTS.md's training-time table reads these
+    assert len(seconds) == len(torch.load(smoke_checkpoint, weights_only=False)["history"]) and min(seconds) > 0
+    # the smoke run trains the default: gaps filled along the chain of parents
+    assert json.loads(meta["eld.pipeline"])["fill"] == "chain"
     # the add-on's loader reads it, and the dynamic batch axis takes any batch size
     denoiser = load_model(str(path))
     assert isinstance(denoiser.settings, PipelineSettings) and denoiser.settings.mask_input
