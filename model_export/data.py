@@ -105,12 +105,17 @@ def sample_window(take: Take, start: int, window: int, aug: Augment, rng: np.ran
     return crop
 
 
-def corrupt(clean: npt.NDArray, rng: np.random.Generator) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
-    """A training corruption: jitter (SNR 1-30 dB or 0-4 cm), gaps, occlusions, spikes. NaN marks missing."""
+def corrupt(
+    clean: npt.NDArray, rng: np.random.Generator, low_jitter: float = 0.0
+) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
+    """A training corruption: jitter (SNR 1-30 dB or 0-4 cm), gaps, occlusions, spikes. NaN marks missing.
+    A ``low_jitter`` share of the windows get 0.1-1.5 cm jitter (log-uniform) instead."""
     n_frames, n_joints = clean.shape[:2]
     noisy = clean
     kind = rng.random()
-    if kind < 0.5:
+    if low_jitter and rng.random() < low_jitter:
+        noisy = add_jitter_cm(noisy, float(np.exp(rng.uniform(np.log(0.1), np.log(1.5)))), rng)
+    elif kind < 0.5:
         noisy, _ = add_jitter_snr(noisy, rng.uniform(1.0, 30.0), rng)
     elif kind < 0.9:
         noisy = add_jitter_cm(noisy, rng.uniform(0.0, 4.0), rng)

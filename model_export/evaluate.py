@@ -55,9 +55,9 @@ DEFAULT_MODELS = (
 )
 WRISTS = [MODEL_JOINTS.index("rHand"), MODEL_JOINTS.index("lHand")]
 FAST_TYPES = ("boxing", "martial")
-#: A reference joint faster than this is a capture glitch, not motion. Outside the dance set the
-#: fastest joint of the 52 takes moves at 20.8 m/s (a toe in 09_12), a martial-arts kick at 13.8;
-#: eight dance takes of subject 05 spin the right leg about the hip at up to 107 m/s.
+#: A reference joint faster than this is a capture glitch, not motion. In the 45 takes outside the
+#: dance set the fastest joint moves at 20.8 m/s (a toe in 09_12), a martial-arts kick at 13.8;
+#: eight of the 15 dance takes of subject 05 spin the right leg about the hip at up to 107 m/s.
 GLITCH_SPEED_MPS = 25.0
 #: frames either side of a glitch frame that are not scored either (the spin's slow turn-around
 #: frames, where the reference is just as wrong)
@@ -214,21 +214,22 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models):
 
 class Cell:
     """Accumulates one (protocol, motion type, method) cell over takes, on the scored frames (those
-    whose reference is no capture glitch); the RMSE over every frame is kept beside."""
+    whose reference is no capture glitch); the RMSE over every frame is kept beside. A metric with
+    nothing to score (every frame a glitch) is None."""
 
     def __init__(self):
         self.sq = self.n = self.msq = self.mn = self.sq_all = self.n_all = 0.0
-        self.ble = self.mpjpe = self.accel = self.frames = self.acc_frames = self.excluded = 0.0
+        self.ble = self.mpjpe = self.accel = self.frames = self.acc_frames = self.all_frames = 0.0
         self.speed_ratios = []
 
     def add(self, estimate, truth, missing, fps, glitches=None):
         diff_all = estimate - truth
         self.sq_all += float(np.sum(diff_all**2))
         self.n_all += diff_all.size
+        self.all_frames += len(truth)
         scored = np.ones(len(truth), dtype=bool) if glitches is None else ~glitches
-        self.excluded += int(len(truth) - scored.sum())
         estimate, truth, missing, diff = estimate[scored], truth[scored], missing[scored], diff_all[scored]
-        frames = len(truth)
+        self.frames += len(truth)
         self.sq += float(np.sum(diff**2))
         self.n += diff.size
         self.msq += float(np.sum(diff[missing] ** 2))
@@ -238,27 +239,30 @@ class Cell:
         self.ble += float(np.sum(err))
         self.mpjpe += float(np.sum(np.linalg.norm(diff, axis=-1))) / truth.shape[1]
         # differences only across frames that were next to each other in the take
-        index = np.flatnonzero(scored)
-        step = np.diff(index) == 1
+        step = np.diff(np.flatnonzero(scored)) == 1
         acc = np.diff(estimate, 2, axis=0) - np.diff(truth, 2, axis=0)
         acc = acc[step[1:] & step[:-1]]
         self.accel += float(np.sum(np.linalg.norm(acc, axis=-1))) / truth.shape[1] * fps * fps / 100.0
         self.acc_frames += len(acc)
-        self.frames += frames
-        peak = lambda p: np.max(np.linalg.norm(np.diff(p[:, WRISTS], axis=0)[step], axis=-1))  # noqa: E731
-        self.speed_ratios.append(float(peak(estimate) / peak(truth)))
+        if step.any():
+            peak = lambda p: np.max(np.linalg.norm(np.diff(p[:, WRISTS], axis=0)[step], axis=-1))  # noqa: E731
+            self.speed_ratios.append(float(peak(estimate) / peak(truth)))
 
     def record(self) -> dict:
+        def ratio(total, count):
+            return float(total / count) if count else None
+
         return dict(
-            rmse_cm=float(np.sqrt(self.sq / self.n)),
+            rmse_cm=None if not self.n else float(np.sqrt(self.sq / self.n)),
             masked_rmse_cm=float(np.sqrt(self.msq / self.mn)) if self.mn else None,
-            ble_cm=self.ble / self.frames,
-            mpjpe_cm=self.mpjpe / self.frames,
-            accel_error=self.accel / self.acc_frames,
-            peak_speed_ratio=float(np.mean(self.speed_ratios)),
-            n_windows=int(self.frames // 120),
+            ble_cm=ratio(self.ble, self.frames),
+            mpjpe_cm=ratio(self.mpjpe, self.frames),
+            accel_error=ratio(self.accel, self.acc_frames),
+            peak_speed_ratio=float(np.mean(self.speed_ratios)) if self.speed_ratios else None,
+            n_windows=int(self.all_frames // 120),
             rmse_every_frame_cm=float(np.sqrt(self.sq_all / self.n_all)),
-            glitch_frames=int(self.excluded),
+            glitch_frames=int(self.all_frames - self.frames),
+            frames=int(self.all_frames),
         )
 
 

@@ -88,13 +88,13 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
     ]
     glitches = {t: idx.get((protocols[0], t, "noisy"), {}).get("glitch_frames") for t in [*types, "all"]}
     if any(glitches.values()):
-        frames = {t: idx[(protocols[0], t, "noisy")]["n_windows"] * 120 for t in glitches if glitches[t]}
+        frames = {t: idx[(protocols[0], t, "noisy")]["frames"] for t in glitches if glitches[t]}
         lines += [
             "Frames whose clean reference is a capture glitch are not scored, for any method: a joint faster "
-            f"than {GLITCH_SPEED_MPS:g} m/s (the fastest elsewhere in the 52 takes is 20.8 m/s), and "
-            f"{GLITCH_MARGIN_FRAMES} frames either side. Unscored: "
-            + ", ".join(f"{t} {glitches[t]} frames (of about {frames[t]})" for t in frames)
-            + ". The RMSE over every frame is in the last tables.",
+            f"than {GLITCH_SPEED_MPS:g} m/s (the fastest in the 45 takes outside the dance set is 20.8 m/s), "
+            f"and {GLITCH_MARGIN_FRAMES} frames either side. Unscored: "
+            + ", ".join(f"{t} {glitches[t]} of {frames[t]} frames" for t in frames)
+            + ". The RMSE over every frame follows the cell-by-cell comparison below.",
             "",
         ]
 
@@ -207,6 +207,14 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
                 lines.append(
                     f"| {p} | {t} | {best[1]} | {best[0]:.2f} | {eld:.2f} | {'yes' if eld < best[0] else 'no'} |"
                 )
+        every = sum(
+            idx[(p, t, "eld")]["rmse_every_frame_cm"]
+            < min(idx[(p, t, m)]["rmse_every_frame_cm"] for m in CLASSICAL if (p, t, m) in idx)
+            for p in protocols
+            for t in (*types, "all")
+            if (p, t, "eld") in idx
+        )
+        lines += ["", f"Scored on every frame, `eld` beats the best classical baseline in {every} of {total} cells."]
         lines.append("")
 
     fast = [r for r in records if r["motion_type"] == "boxing" and r["protocol"] in ("snr20", "jitter1cm")]

@@ -51,6 +51,7 @@ DEFAULTS = dict(
     relative_floor_cm=2.0,  # the relative loss's floor (see RELATIVE_FLOOR); smaller weighs small jitter more
     fast_motion=0.0,  # the augmentation's fastest playback (Augment.fast); 0: the config's own
     fast_share=0.5,  # the share of windows played fast (Augment.fast_share), with --fast-motion
+    low_jitter=-1.0,  # the share of windows with 0.1-1.5 cm jitter (data.corrupt); -1: the config's own
 )
 # Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
 ABLATIONS = {
@@ -79,12 +80,13 @@ PAPER_TRAINING = dict(
     relative_loss=False,
     cosine=False,
     root_track=False,
+    low_jitter=0.0,
 )
 TRAINING = {
     "eld_paper": PAPER_TRAINING,
     "eld": dict(
-        # gaps filled in each joint's offset from its parent: validation occlusions on running
-        # 0.94 -> 0.57 cm, 60-frame knee gaps 2.43 -> 0.92 cm, with the world-filled model as it was
+        # gaps filled in each joint's offset from its parent (retrained for it): validation
+        # occlusions on running 0.94 -> 0.52 cm, 60-frame knee gaps on running 2.43 -> 0.88 cm
         fill="chain",
         heading=True,
         # a quarter of the windows up to 3x faster: better in all 27 validation cells than without
@@ -95,6 +97,7 @@ TRAINING = {
         relative_loss=True,
         cosine=True,
         root_track=True,
+        low_jitter=0.0,
     ),
     "bra": PAPER_TRAINING,
 }
@@ -135,14 +138,14 @@ def loss_terms(
     return position.mean(), bone.mean()
 
 
-def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None):
+def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None, low_jitter=0.0):
     pairs = epoch_windows(takes, settings.window, hop, rng)
     for i in range(0, len(pairs), batch_size):
         xs, ys = [], []
         for k, (take_index, start) in enumerate(pairs[i : i + batch_size]):
             local = rng if fixed_corruption_seed is None else np.random.default_rng(fixed_corruption_seed + i + k)
             clean = sample_window(takes[take_index], start, settings.window, aug, local)
-            noisy, missing = corrupt(clean, local)
+            noisy, missing = corrupt(clean, local, low_jitter)
             x, y = make_example(clean, noisy, missing, settings, reference)
             xs.append(x)
             ys.append(y)
@@ -177,6 +180,8 @@ def train(args: argparse.Namespace) -> dict:
         cfg = replace(cfg, dropout=choices["dropout"])
     for name in filter(None, args.ablate.split(",")):
         cfg, choices = ABLATIONS[name](cfg, choices)
+    if args.low_jitter >= 0:
+        choices = dict(choices, low_jitter=args.low_jitter)
     if args.fast_motion:
         augment = replace(choices["augment"], fast=args.fast_motion, fast_share=args.fast_share)
         choices = dict(choices, augment=augment)
@@ -223,9 +228,10 @@ def train(args: argparse.Namespace) -> dict:
     for epoch in range(1, epochs + 1):
         start = time.time()
         losses = []
-        for step, (x, y) in enumerate(
-            batches(train_takes, settings, reference, choices["augment"], rng, batch_size, hop)
-        ):
+        epoch_batches = batches(
+            train_takes, settings, reference, choices["augment"], rng, batch_size, hop, None, choices["low_jitter"]
+        )
+        for step, (x, y) in enumerate(epoch_batches):
             if args.smoke and step >= 3:
                 break
             position, bone = loss_terms(model(x), y, parents, x if choices["relative_loss"] else None, floor)
@@ -257,7 +263,9 @@ def train(args: argparse.Namespace) -> dict:
         "state_dict": best["state_dict"],
         "pipeline": asdict(settings),
         "subjects": {k: list(v) for k, v in SPLIT.items()},
-        "training": dict(vars(args), augment=asdict(choices["augment"]), best_epoch=best["epoch"]),
+        "training": dict(
+            vars(args), augment=asdict(choices["augment"]), low_jitter=choices["low_jitter"], best_epoch=best["epoch"]
+        ),
         "history": history,
         "version": VERSION,
     }

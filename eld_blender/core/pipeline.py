@@ -62,6 +62,8 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
     ``"chain"`` the offset from the (filled) parent, held at the take's ends. ``"zero"`` leaves them
     NaN, except the root, which every mode interpolates (it anchors the root-relative frame). A joint
     seen in no frame stays NaN."""
+    if mode not in FILL_MODES:
+        raise ValueError(f"fill must be one of {FILL_MODES}, not {mode!r}")
     out = np.array(joint_positions, dtype=np.float64, copy=True)
     out[missing_mask] = np.nan
     joints = range(out.shape[1]) if mode != "zero" else [ROOT_JOINT]

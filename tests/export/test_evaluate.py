@@ -24,6 +24,7 @@ FIELDS = {
     "n_windows",
     "rmse_every_frame_cm",
     "glitch_frames",
+    "frames",
 }
 
 
@@ -58,16 +59,36 @@ def test_real_motion_is_no_glitch(cmu_dir, take):
 
 
 def test_the_dance_takes_leg_spin_is_not_scored(cmu_dir):
-    """05_05's right leg spins about the hip at up to 86 m/s (frames 312-323): the reference is a
-    capture glitch there. Those frames, and only those, go unscored for every method."""
+    """05_05's right leg spins about the hip at up to 86 m/s (frames 312-323 among others): the
+    reference is a capture glitch there. Those runs of frames go unscored for every method, and
+    differences (acceleration, wrist speed) are taken only between frames next to each other."""
     truth, fps = take_model_positions(cmu_dir / "05_05.bvh.gz")
     glitches = evaluate.reference_glitches(truth, fps)
-    assert glitches[312:324].all()
+    assert glitches[312:324].all() and not glitches[:300].any()
     assert glitches.sum() < 0.15 * len(truth)
-    wrong_there = np.where(glitches[:, None, None], truth + 50.0, truth)
+    # wrong on the glitch frames, and shifted by a different constant after each glitch run:
+    # position errors, but no acceleration or speed error inside any scored run
+    runs_after = np.cumsum(np.r_[False, np.diff(glitches.astype(int)) == -1])
+    shift = (runs_after * 2.0)[:, None, None]
+    estimate = np.where(glitches[:, None, None], truth + 50.0, truth + shift)
     missing = np.zeros(truth.shape[:2], bool)
     cell = evaluate.Cell()
-    cell.add(wrong_there, truth, missing, fps, glitches)
+    cell.add(estimate, truth, missing, fps, glitches)
     record = cell.record()
-    assert record["rmse_cm"] == 0.0 and record["accel_error"] == 0.0
-    assert record["rmse_every_frame_cm"] > 10.0 and record["glitch_frames"] == glitches.sum()
+    assert runs_after.max() >= 3 and record["rmse_cm"] > 1.0
+    assert record["accel_error"] < 1e-6 and abs(record["peak_speed_ratio"] - 1.0) < 1e-9
+    assert record["rmse_every_frame_cm"] > 10.0
+    assert record["glitch_frames"] == glitches.sum() and record["frames"] == len(truth)
+    # scored on every frame, the jumps between runs are acceleration errors
+    every = evaluate.Cell()
+    every.add(estimate, truth, missing, fps)
+    assert every.record()["accel_error"] > 1.0
+
+
+def test_a_take_that_is_all_glitch_scores_nothing(cmu_dir):
+    truth, fps = take_model_positions(cmu_dir / "05_03.bvh")
+    cell = evaluate.Cell()
+    cell.add(truth + 1.0, truth, np.zeros(truth.shape[:2], bool), fps, np.ones(len(truth), bool))
+    record = cell.record()
+    assert record["rmse_cm"] is None and record["accel_error"] is None and record["peak_speed_ratio"] is None
+    assert record["rmse_every_frame_cm"] == 1.0 and record["glitch_frames"] == len(truth)
