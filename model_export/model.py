@@ -69,16 +69,22 @@ class ELDConfig:
     # step, whatever the gradient, so a gain lets the choice among many tracks be learned faster:
     # with 12 tracks and a gain of 1 the mix stayed near uniform (every width in every cell).
     mix_gain: float = 1.0
+    # One more track for the mix, last: the gap-filled input itself, so that clean input can be
+    # passed through unsmoothed. Its residual is zero, so the encoder does not see it.
+    identity_track: bool = False
     bra_hidden: int = 512  # bra only: GRU width
 
     @property
     def n_tracks(self) -> int:
-        return len(self.smoothing_scales) + len(self.linear_scales) + len(self.quadratic_scales)
+        smoothed = len(self.smoothing_scales) + len(self.linear_scales) + len(self.quadratic_scales)
+        return smoothed + (1 if self.identity_track and smoothed else 0)
 
     @property
     def n_residual_inputs(self) -> int:
         """How many tracks' residuals the encoder sees beside the pose."""
-        return self.n_tracks if self.fit_residual_inputs else len(self.smoothing_scales)
+        if not self.fit_residual_inputs:
+            return len(self.smoothing_scales)
+        return self.n_tracks - (1 if self.identity_track and self.n_tracks else 0)
 
     @property
     def n_inputs(self) -> int:
@@ -183,13 +189,14 @@ class GaussianBank(nn.Module):
         frames: int,
         linear_scales: tuple[float, ...] = (),
         quadratic_scales: tuple[float, ...] = (),
+        identity: bool = False,
     ):
         super().__init__()
         self.tracks = tuple(
             (float(sigma), degree)
             for degree, widths in enumerate((scales, linear_scales, quadratic_scales))
             for sigma in widths
-        )
+        ) + (((0.0, 0),) if identity else ())
         # the plain Gaussians all have the taps of the widest one, as the bank always had
         self.radius = int(round(3 * max(scales or linear_scales or quadratic_scales)))
         self.channels, self.n_scales, self.frames = channels, len(self.tracks), frames
@@ -197,6 +204,8 @@ class GaussianBank(nn.Module):
 
     def track_matrix(self, sigma: float, degree: int, frames: int) -> torch.Tensor:
         """(frames, frames): row t holds the weights of the track's output at frame t."""
+        if sigma == 0.0:  # the identity track
+            return torch.eye(frames, dtype=torch.float64)
         radius = self.radius if degree == 0 else int(round(3 * sigma))
         offsets = torch.arange(-radius, radius + 1, dtype=torch.float64)
         kernel = torch.exp(-0.5 * (offsets / sigma) ** 2)
@@ -233,7 +242,14 @@ class ELD(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.bank = (
-            GaussianBank(cfg.smoothing_scales, cfg.n_outputs, cfg.window, cfg.linear_scales, cfg.quadratic_scales)
+            GaussianBank(
+                cfg.smoothing_scales,
+                cfg.n_outputs,
+                cfg.window,
+                cfg.linear_scales,
+                cfg.quadratic_scales,
+                identity=cfg.identity_track,
+            )
             if cfg.n_tracks
             else None
         )

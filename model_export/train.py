@@ -58,6 +58,7 @@ ABLATIONS = {
     "no_bank": lambda cfg, ch: (replace(cfg, smoothing_scales=(), linear_scales=(), quadratic_scales=()), ch),
     "plain_bank": lambda cfg, ch: (replace(cfg, linear_scales=(), quadratic_scales=()), ch),
     "no_mix_gain": lambda cfg, ch: (replace(cfg, mix_gain=1.0), ch),
+    "identity_track": lambda cfg, ch: (replace(cfg, identity_track=True), ch),  # a trial, not an undo
     "plain_residuals": lambda cfg, ch: (replace(cfg, fit_residual_inputs=False), ch),  # the encoder sees 5 tracks
     "no_heading": lambda cfg, ch: (cfg, dict(ch, heading=False)),
     "no_augment": lambda cfg, ch: (cfg, dict(ch, augment=Augment())),

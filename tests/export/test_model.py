@@ -139,3 +139,21 @@ def test_the_default_model_mixes_every_track_and_its_encoder_sees_every_residual
         last.bias[66 + chosen * 22 : 66 + (chosen + 1) * 22] = 1.0
         track = model.bank(x[..., :66])[:, :, chosen]
     torch.testing.assert_close(model(x), track, atol=2e-3 * track.abs().max().item(), rtol=0)
+
+
+def test_the_identity_track_passes_the_input_through():
+    """``identity_track`` (tried, not shipped) adds the gap-filled input itself as the mix's last
+    track; its residual is zero, so the encoder's inputs stay those of the 12 smoothed tracks."""
+    cfg = replace(CONFIGS["eld"], identity_track=True)
+    model = build(cfg).eval()
+    assert cfg.n_tracks == 13 and cfg.n_residual_inputs == 12
+    first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
+    assert first.in_features == 3 * 22 + 22 + 12 * 66
+    last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
+    x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.zero_()
+        last.bias[66 + 12 * 22 : 66 + 13 * 22] = 1.0  # the identity track's logits
+        out = model(x)
+    torch.testing.assert_close(out, x[..., :66], atol=2e-3 * x[..., :66].abs().max().item(), rtol=0)
