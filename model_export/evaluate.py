@@ -285,17 +285,17 @@ def evaluate(args) -> list[dict]:
     )
     cells: dict[tuple, Cell] = {}
     figure_case = None
+    glitches = {name: reference_glitches(truth, fps) for name, _s, _m, truth, fps in takes}
     for protocol in protocols:
         start = time.time()
         for name, _subject, motion_type, truth, fps in takes:
             noisy, missing = corrupt(truth, protocol, take_seed(name, protocol))
             rest = bone_lengths(truth[:1])[0]
-            glitches = reference_glitches(truth, fps)
             estimates = run_methods(noisy, missing, fps, rest, params.get(protocol.name, {}), models)
             for method, estimate in estimates.items():
                 for group in (motion_type, "all"):
                     cell = cells.setdefault((protocol.name, group, method), Cell())
-                    cell.add(estimate, truth, missing, fps, glitches)
+                    cell.add(estimate, truth, missing, fps, glitches[name])
             if protocol.name == "gap120" and figure_case is None and motion_type == "walking":
                 figure_case = (name, truth, noisy, estimates)
         print(f"  {protocol.name}: {time.time() - start:.1f} s", flush=True)
@@ -417,6 +417,7 @@ def tune(args) -> dict:
     takes = load_takes(args.data, set(SPLIT["val"]), quick=False)
     print(f"tuning on {len(takes)} validation takes of subjects {SPLIT['val']}", flush=True)
     result = {}
+    scored = {t[0]: ~reference_glitches(t[3], t[4]) for t in takes}
     for protocol in PROTOCOLS:
         result[protocol.name] = {}
         corrupted = [(corrupt(t[3], protocol, take_seed(t[0], protocol)), t) for t in takes]
@@ -427,12 +428,11 @@ def tune(args) -> dict:
             scores = []
             for value in values:
                 sq = n = 0.0
-                for (noisy, _missing), (_n, _s, _m, truth, fps) in corrupted:
+                for (noisy, _missing), (take, _s, _m, truth, fps) in corrupted:
                     kwargs = {key: value, **({"fps": fps} if name == "butterworth" else {})}
                     est = function(noisy, **kwargs)
-                    scored = ~reference_glitches(truth, fps)
-                    sq += float(np.sum((est - truth)[scored] ** 2))
-                    n += truth[scored].size
+                    sq += float(np.sum((est - truth)[scored[take]] ** 2))
+                    n += truth[scored[take]].size
                 scores.append(np.sqrt(sq / n))
             result[protocol.name][name] = {key: values[int(np.argmin(scores))]}
         print(f"  {protocol.name}: {result[protocol.name]}", flush=True)

@@ -15,9 +15,7 @@ from pathlib import Path
 import onnx
 import torch
 
-from eld_blender.inference import shipped_model_path
-
-from .evaluate import GLITCH_MARGIN_FRAMES, GLITCH_SPEED_MPS
+from .evaluate import DEFAULT_MODELS, GLITCH_MARGIN_FRAMES, GLITCH_SPEED_MPS
 from .train import TRAINING
 
 # The paper's Tables 1-4: motion -> setting -> (BRA, ERD, ELD)
@@ -53,17 +51,20 @@ PAPER_EPOCH_S = {
     "everyday": (1.833, 1.944, 1.092),
     "dancing": (0.775, 0.881, 0.475),
 }  # ELD, BRA, ERD
-MODEL_PATHS = {
-    "eld": Path(shipped_model_path("eld")),
-    "eld_paper": Path(shipped_model_path("eld_paper")),
-    "bra": Path(__file__).with_name("models") / "bra.onnx",
-}
+#: the models the evaluation runs by default, by name (bra, eld_paper, eld)
+MODEL_PATHS = {Path(p).stem: Path(p) for p in DEFAULT_MODELS}
 CLASSICAL = ("butterworth", "savgol", "gaussian", "pchip", "spline", "svt")
 LEARNED = ("bra", "eld_paper", "eld")
 
 
 def _index(records):
     return {(r["protocol"], r["motion_type"], r["method"]): r for r in records}
+
+
+def _best_classical(idx, protocol, motion, metric="rmse_cm"):
+    """(value, method) of the best classical baseline in a cell, or None."""
+    cell = [(idx[(protocol, motion, m)][metric], m) for m in CLASSICAL if (protocol, motion, m) in idx]
+    return min(cell, default=None)
 
 
 def _fmt(v, digits=2):
@@ -168,7 +169,7 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
     wins = total = 0
     for p in protocols:
         for t in [*types, "all"]:
-            best = min(((idx[(p, t, m)]["rmse_cm"], m) for m in CLASSICAL if (p, t, m) in idx), default=None)
+            best = _best_classical(idx, p, t)
             eld = idx.get((p, t, "eld"))
             if best is None or eld is None:
                 continue
@@ -202,14 +203,13 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
         lines += ["| protocol | motion | best classical | RMSE | eld RMSE | eld wins |", "|---|---|---|---|---|---|"]
         for p in real:
             for t in [t for t in (*types, "all") if glitches.get(t)]:
-                best = min((idx[(p, t, m)]["rmse_every_frame_cm"], m) for m in CLASSICAL if (p, t, m) in idx)
+                best = _best_classical(idx, p, t, "rmse_every_frame_cm")
                 eld = idx[(p, t, "eld")]["rmse_every_frame_cm"]
                 lines.append(
                     f"| {p} | {t} | {best[1]} | {best[0]:.2f} | {eld:.2f} | {'yes' if eld < best[0] else 'no'} |"
                 )
         every = sum(
-            idx[(p, t, "eld")]["rmse_every_frame_cm"]
-            < min(idx[(p, t, m)]["rmse_every_frame_cm"] for m in CLASSICAL if (p, t, m) in idx)
+            idx[(p, t, "eld")]["rmse_every_frame_cm"] < _best_classical(idx, p, t, "rmse_every_frame_cm")[0]
             for p in protocols
             for t in (*types, "all")
             if (p, t, "eld") in idx

@@ -53,7 +53,8 @@ DEFAULTS = dict(
     fast_share=0.5,  # the share of windows played fast (Augment.fast_share), with --fast-motion
     low_jitter=-1.0,  # the share of windows with 0.1-1.5 cm jitter (data.corrupt); -1: the config's own
 )
-# Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
+# Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings
+# (and a trial not shipped, identity_track, switched on).
 ABLATIONS = {
     "no_bank": lambda cfg, ch: (replace(cfg, smoothing_scales=(), linear_scales=(), quadratic_scales=()), ch),
     "plain_bank": lambda cfg, ch: (replace(cfg, linear_scales=(), quadratic_scales=()), ch),
