@@ -10,9 +10,12 @@ neighbours); the stages printed are those of the operator's fastest run.
 With ``--memory-frames N`` (default 100,000) a second take of N frames is denoised and the extra
 memory measured: the peak of numpy/Python allocations during the operator (tracemalloc) and the
 peak resident size during the operator over the resident size just before it (the kernel's peak
-is reset first, so that the 10,000-frame run before it does not hide it). Last line: one JSON object.
+is reset first, so that the 10,000-frame run before it does not hide it). The first line names the
+Blender, Python and numpy it ran on; the last line is one JSON object. Run it in the environment of
+the Blender to measure (`make bench` runs 5.0 and 5.3):
 
-    .venv/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000]
+    .venv/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000]         # Blender 5.0
+    .venv-bpy53/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000]   # Blender 5.3
 """
 
 from __future__ import annotations
@@ -136,6 +139,10 @@ def main(argv=None) -> int:
         butterworth_s = min(butterworth_runs)
         stages = summary["timings"]
         total_s = summary["seconds"]
+        import numpy
+
+        blender = f"Blender {bpy.app.version_string}, Python {sys.version.split()[0]}, numpy {numpy.__version__}"
+        print(blender)
         print(f"take: {args.frames} frames, {len(obj.pose.bones)} bones ({len(TAKES)} CMU takes joined)")
         print(f"  fastest of {args.repeat} runs each; operator runs "
               + ", ".join(f"{r['seconds']:.3f}" for r in runs) + " s, Butterworth runs "
@@ -147,6 +154,9 @@ def main(argv=None) -> int:
         print(f"  graph.butterworth_smooth   {butterworth_s:7.3f} s")
         print(f"  ratio                      {total_s / butterworth_s:7.2f}x")
         record = dict(
+            blender=bpy.app.version_string,
+            python=sys.version.split()[0],
+            numpy=numpy.__version__,
             frames=args.frames,
             total_s=total_s,
             butterworth_s=butterworth_s,

@@ -212,11 +212,13 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
 
 def _blender_armatures(bpy) -> list:
     """Animated armatures, one per action: an action shared by several armatures is cleaned once."""
+    from .blender_io import action_slot_identifier
+
     seen, out = set(), []
     for o in bpy.context.scene.objects:
         if o.type == "ARMATURE" and o.animation_data is not None and o.animation_data.action is not None:
             action = o.animation_data.action
-            key = (action.name, getattr(getattr(o.animation_data, "action_slot", None), "identifier", ""))
+            key = (action.name, action_slot_identifier(o))
             if key not in seen:
                 seen.add(key)
                 out.append(o)

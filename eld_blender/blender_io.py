@@ -125,6 +125,38 @@ def _new_fcurve(fcurves, data_path: str, index: int, group: str):
     return curve
 
 
+def assign_action(obj: bpy.types.Object, action: bpy.types.Action) -> None:
+    """Make ``action`` the object's action; on layered actions (4.4+) give it a slot when it got none."""
+    anim = obj.animation_data
+    anim.action = action
+    if hasattr(anim, "action_slot") and anim.action_slot is None and len(action.slots):
+        anim.action_slot = action.slots[0]
+
+
+def action_slot_identifier(obj: bpy.types.Object) -> str:
+    """The identifier of the object's action slot ("" before 4.4, where actions have no slots)."""
+    return getattr(getattr(obj.animation_data, "action_slot", None), "identifier", "") or ""
+
+
+def _pose_bones_select() -> bool:
+    return "select" in bpy.types.PoseBone.bl_rna.properties  # 5.0+ select pose bones, 4.2-4.5 their bones
+
+
+def selected_bone_names(obj: bpy.types.Object) -> set[str]:
+    """The names of the armature's selected pose bones."""
+    if _pose_bones_select():
+        return {b.name for b in obj.pose.bones if b.select}
+    return {b.name for b in obj.data.bones if b.select}
+
+
+def select_only_bone(obj: bpy.types.Object, name: str) -> None:
+    """Select the bone ``name`` alone and make it the active bone."""
+    pose_select = _pose_bones_select()
+    for pbone in obj.pose.bones:
+        (pbone if pose_select else pbone.bone).select = pbone.name == name
+    obj.data.bones.active = obj.data.bones[name]
+
+
 # --- the armature --------------------------------------------------------------------------------
 
 

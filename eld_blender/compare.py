@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from .blender_io import action_fcurves
+from .blender_io import action_fcurves, assign_action, select_only_bone
 
 
 def kept_original(obj):
@@ -17,20 +17,13 @@ def kept_original(obj):
     return original
 
 
-def _assign(obj, action) -> None:
-    anim = obj.animation_data
-    anim.action = action
-    if hasattr(anim, "action_slot") and anim.action_slot is None and len(action.slots):
-        anim.action_slot = action.slots[0]
-
-
 def revert_to_original(obj) -> str:
     """The kept original becomes the action again, under the cleaned action's name; the cleaned one
     is deleted when nothing else uses it. Returns the action's name."""
     original = obj.eld_original_action
     cleaned = obj.animation_data.action
     name = cleaned.name
-    _assign(obj, original)
+    assign_action(obj, original)
     original.use_fake_user = False
     obj.eld_original_action = obj.eld_cleaned_action = None
     obj.eld_last_summary = ""
@@ -49,18 +42,10 @@ def accept_cleaned(obj) -> None:
         bpy.data.actions.remove(original)
 
 
-def _select_bone(obj, name: str) -> None:
-    pose_select = "select" in bpy.types.PoseBone.bl_rna.properties  # 5.0 selects pose bones, 4.2 bones
-    for pbone in obj.pose.bones:
-        target = pbone if pose_select else pbone.bone
-        target.select = pbone.name == name
-    obj.data.bones.active = obj.data.bones[name]
-
-
 def frame_bone_curves(context, obj, name: str) -> int:
     """Select ``name`` and only its F-curves, and frame them in every Graph Editor of the window;
     returns how many Graph Editors were framed."""
-    _select_bone(obj, name)
+    select_only_bone(obj, name)
     prefix = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
     for fc in action_fcurves(obj) or []:
         mine = fc.data_path.startswith(prefix)

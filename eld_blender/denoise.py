@@ -47,13 +47,6 @@ def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
         raise DenoiseError(str(exc)) from exc
 
 
-def selected_bone_names(obj: bpy.types.Object) -> set[str]:
-    """Selected pose bones (5.0 keeps selection on the pose bone, 4.2 on the bone)."""
-    if "select" in bpy.types.PoseBone.bl_rna.properties:
-        return {b.name for b in obj.pose.bones if b.select}
-    return {b.name for b in obj.data.bones if b.select}
-
-
 def model_path(model: str, custom_model_path: str = "") -> str:
     if model == "CUSTOM":
         if not custom_model_path:
@@ -152,7 +145,7 @@ def denoise_armature(
             )
         bones = [int(b) for b in np.unique(resolved.bone_index[resolved.mapped])]  # what solve_pose turns
         if only_selected:
-            chosen = selected_bone_names(obj)
+            chosen = blender_io.selected_bone_names(obj)
             bones = [k for k in bones if rig.bone_names[k] in chosen]
             if not bones:
                 raise DenoiseError("no mapped bone is selected (turn off Selected Bones Only, or select bones)")

@@ -17,7 +17,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
-from .blender_io import action_fcurves
+from .blender_io import action_fcurves, selected_bone_names
 
 
 @dataclass(frozen=True)
@@ -92,8 +92,6 @@ def _display_scale(fc, scene) -> float:
 def visible_fcurves(obj, space=None) -> list:
     """The cleaned action's F-curves the Graph Editor shows: not hidden, and for selected bones when
     it shows only selected ones."""
-    from .denoise import selected_bone_names
-
     curves = [fc for fc in action_fcurves(obj) or [] if not fc.hide]
     dopesheet = getattr(space, "dopesheet", None)
     if dopesheet is not None and dopesheet.show_only_selected:

@@ -6,6 +6,9 @@ from pathlib import Path
 
 import pytest
 
+#: the project's own modules, as Python names them: in the repo, or installed as an extension (bl_ext.<repo>.)
+PROJECT_MODULES = r"(bl_ext\.\w+\.)?(eld_blender|model_export|tools|demo|benchmarks|tests)(\.|$)"
+
 REPO = Path(__file__).resolve().parents[1]
 BUNDLED = REPO / "tests" / "data"
 
@@ -27,3 +30,15 @@ def cmu_dir() -> Path:
 def cmu_manifest(cmu_dir) -> dict[str, dict]:
     with open(cmu_dir / "manifest.csv", newline="") as handle:
         return {row["file"]: row for row in csv.DictReader(handle)}
+
+
+def pytest_configure(config):
+    """ELD_STRICT_WARNINGS=1 (the numpy 2 tiers): deprecations raised by the project's own code are errors."""
+    if os.environ.get("ELD_STRICT_WARNINGS"):
+        for category in ("DeprecationWarning", "PendingDeprecationWarning", "FutureWarning"):
+            config.addinivalue_line("filterwarnings", f"error::{category}:{PROJECT_MODULES}")
+        # The one known exception (later lines win): export.py asks for torch's TorchScript ONNX exporter
+        # (dynamo=False) on purpose, since the dynamo exporter needs onnxscript and has broken on GRUs.
+        config.addinivalue_line(
+            "filterwarnings", "ignore:You are using the legacy TorchScript-based ONNX export:DeprecationWarning"
+        )

@@ -1,9 +1,12 @@
-"""`make extension`: build the extension zips, one per platform, each carrying its onnxruntime wheel.
+"""`make extension`: build the extension zips, one per platform, each carrying its onnxruntime wheels.
 
     python tools/build_extension.py [--out build/extension] [--platforms linux-x64,windows-x64,...]
 
-The wheels are fetched from PyPI at build time (``pip download --platform ...``, cached under
-``build/wheel-cache``) and never committed. Only the onnxruntime wheel itself is carried: its
+Each zip carries one onnxruntime wheel per Python that Blender has bundled in the supported range
+(3.11 for Blender 4.2 to 5.0, 3.13 from 5.1); Blender's extension system installs the one whose
+tags match the running Python. The wheels are fetched from PyPI at build time
+(``pip download --platform ...``, cached under ``build/wheel-cache``) and never committed. Only
+the onnxruntime wheel itself is carried: its
 declared dependencies (coloredlogs, flatbuffers, packaging, protobuf, sympy) serve its offline
 tools (quantisation, transformer optimisation), not ``InferenceSession``, and numpy comes with
 Blender. The package, the manifest with ``platforms`` and ``wheels`` added, and the wheels are
@@ -24,7 +27,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 ONNXRUNTIME = "onnxruntime==1.22.1"
-PYTHON_VERSION = "3.11"  # Blender 4.2 to 5.0 bundle Python 3.11
+#: The Pythons Blender bundles: 3.11 in 4.2 to 5.0, 3.13 from 5.1 on
+PYTHON_VERSIONS = ("3.11", "3.13")
 #: Blender platform -> the pip platform tag whose onnxruntime wheel it takes
 PLATFORMS = {
     "linux-x64": "manylinux_2_27_x86_64",
@@ -45,30 +49,32 @@ def blender_ext_cli() -> Path:
     return Path(found[0])
 
 
-def fetch_wheel(platform_tag: str, cache: Path) -> Path:
-    target = cache / platform_tag
+def fetch_wheel(platform_tag: str, python_version: str, cache: Path) -> Path:
+    target = cache / f"{platform_tag}-cp{python_version.replace('.', '')}"
     wheels = sorted(target.glob("onnxruntime-*.whl"))
     if not wheels:
         target.mkdir(parents=True, exist_ok=True)
         subprocess.run(
             [sys.executable, "-m", "pip", "download", "--quiet", "--disable-pip-version-check", ONNXRUNTIME,
-             "--only-binary=:all:", "--no-deps", "--implementation", "cp", "--python-version", PYTHON_VERSION,
+             "--only-binary=:all:", "--no-deps", "--implementation", "cp", "--python-version", python_version,
              "--platform", platform_tag, "-d", str(target)],
             check=True,
         )  # fmt: skip
         wheels = sorted(target.glob("onnxruntime-*.whl"))
     if len(wheels) != 1:
-        raise SystemExit(f"expected one onnxruntime wheel for {platform_tag}, found {wheels}")
+        raise SystemExit(
+            f"expected one onnxruntime wheel for {platform_tag} and Python {python_version}, found {wheels}"
+        )
     return wheels[0]
 
 
-def stage(source: Path, wheels: dict[str, Path]) -> None:
+def stage(source: Path, wheels: dict[str, list[Path]]) -> None:
     if source.exists():
         shutil.rmtree(source)
     shutil.copytree(REPO / "eld_blender", source, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     (source / "wheels").mkdir()
     names = []
-    for wheel in {w.name: w for w in wheels.values()}.values():  # macOS arm64 and x64 share universal2
+    for wheel in {w.name: w for ws in wheels.values() for w in ws}.values():  # macOS arm64 and x64 share universal2
         shutil.copy2(wheel, source / "wheels" / wheel.name)
         names.append(f"./wheels/{wheel.name}")
     added = "# Added by tools/build_extension.py\n"
@@ -82,7 +88,7 @@ def stage(source: Path, wheels: dict[str, Path]) -> None:
 def build(out: Path, platforms: list[str]) -> list[Path]:
     cli = blender_ext_cli()
     cache = REPO / "build" / "wheel-cache"
-    wheels = {p: fetch_wheel(PLATFORMS[p], cache) for p in platforms}
+    wheels = {p: [fetch_wheel(PLATFORMS[p], v, cache) for v in PYTHON_VERSIONS] for p in platforms}
     source, dist = out / "src", out / "dist"
     stage(source, wheels)
     if dist.exists():

@@ -123,10 +123,7 @@ def test_strength_zero_keeps_the_motion_and_keep_original_keeps_a_copy(blender, 
 def keys_snapshot_of_action(obj, action):
     anim = obj.animation_data
     current = anim.action
-    slot = getattr(anim, "action_slot", None)
-    anim.action = action
-    if slot is not None and getattr(anim, "action_slot", None) is None and len(action.slots):
-        anim.action_slot = action.slots[0]
+    addon("blender_io").assign_action(obj, action)
     try:
         return keys_snapshot(obj)
     finally:
@@ -137,7 +134,7 @@ def test_selected_bones_only_leaves_the_other_bones_untouched(blender, cmu_dir, 
     case = rigged_case(cmu_dir / "02_01.bvh", PROTOCOL["snr10"])
     obj = import_motion(case.noisy, tmp_path, "noisy")
     select = {"lThigh", "lShin"}
-    io = addon("denoise")
+    io = addon("blender_io")
     for bone in obj.pose.bones:  # 5.0 selects pose bones, 4.2 bones
         target = bone if "select" in bpy.types.PoseBone.bl_rna.properties else bone.bone
         target.select = bone.name in select

@@ -1,10 +1,12 @@
-"""`make extension`: the built zips validate, and the linux one installs and denoises on its own."""
+"""`make extension`: the built zips validate, and the linux one installs, denoises and undoes on its own,
+in every Blender tier (Python 3.11 and 3.13 each take their own onnxruntime wheel from the zip)."""
 
 import json
 import os
 import subprocess
 import sys
 import sysconfig
+import zipfile
 from pathlib import Path
 
 import bpy
@@ -26,6 +28,10 @@ def _environment_without_onnxruntime(root: Path) -> Path:
 def test_extension_zips_build_validate_and_the_linux_zip_denoises_without_onnxruntime_installed(cmu_dir, tmp_path):
     zips = build_extension.build(tmp_path / "extension", list(build_extension.PLATFORMS))
     assert len(zips) == 4
+    for path in zips:  # every zip carries a wheel for each Python Blender bundles
+        with zipfile.ZipFile(path) as archive:
+            tags = {n.split("-")[2] for n in archive.namelist() if n.startswith("wheels/onnxruntime-")}
+        assert tags == {"cp311", "cp313"}, (path.name, tags)
     linux = next(z for z in zips if z.name.endswith("linux_x64.zip"))
     site = _environment_without_onnxruntime(tmp_path / "site")
     user = tmp_path / "user"
@@ -40,7 +46,11 @@ def test_extension_zips_build_validate_and_the_linux_zip_denoises_without_onnxru
     line = next(x for x in run.stdout.splitlines() if x.startswith("RESULT "))
     report = json.loads(line[len("RESULT ") :])
     assert report["result"] == ["FINISHED"] and report["addon_enabled"]
-    assert Path(report["onnxruntime"]).resolve().is_relative_to(user.resolve())  # the extension's own wheel
+    assert report["blender"] == bpy.app.version_string and report["python"] == "{}.{}".format(*sys.version_info[:2])
+    onnxruntime_path = Path(report["onnxruntime"]).resolve()
+    assert onnxruntime_path.is_relative_to(user.resolve())  # the extension's own wheel ...
+    assert f"python{report['python']}" in onnxruntime_path.parts  # ... the one for this Python
+    assert report["cleaned_changed_keys"] and report["undo_restored_keys"]
     summary = report["summary"]
     assert summary["frames"] == 344 and summary["joints_mapped"] == 22 and summary["read_path"] == "fast"
     assert 0.1 < summary["mean_correction_cm"] < 5.0

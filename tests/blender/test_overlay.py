@@ -84,7 +84,7 @@ def test_most_changed_bones_are_listed_and_one_is_selected_and_framed(cleaned):
     window.screen.areas[0].type = "GRAPH_EDITOR"  # give the window a Graph Editor to frame in
     with bpy.context.temp_override(window=window):
         assert bpy.ops.anim.eld_select_bone("EXEC_DEFAULT", bone=top["bone"]) == {"FINISHED"}
-    assert addon("denoise").selected_bone_names(obj) == {top["bone"]}
+    assert addon("blender_io").selected_bone_names(obj) == {top["bone"]}
     selected = {fc.data_path.split('"')[1] for fc in fcurves(obj) if fc.select}
     assert selected == {top["bone"]}
 
@@ -148,9 +148,7 @@ def test_the_kept_original_belongs_to_its_action(cleaned, cmu_dir, tmp_path):
     run_obj = import_motion(other.noisy.frames(0, 300), tmp_path, "other")
     run = run_obj.animation_data.action
     bpy.context.view_layer.objects.active = obj
-    obj.animation_data.action = run  # the same armature now plays another action
-    if hasattr(obj.animation_data, "action_slot") and obj.animation_data.action_slot is None:
-        obj.animation_data.action_slot = run.slots[0]
+    addon("blender_io").assign_action(obj, run)  # the same armature now plays another action
     assert addon("compare").kept_original(obj) is None  # Walk's original is not Run's
     assert not bpy.ops.anim.eld_revert.poll()
     run_before = keys_snapshot(obj)

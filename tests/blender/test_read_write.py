@@ -1,5 +1,7 @@
 """Reading an armature's take (fast and evaluated paths) and writing keys back, on real takes."""
 
+import json
+
 import bpy
 import numpy as np
 import pytest
@@ -158,3 +160,29 @@ def test_a_custom_frame_range_leaves_keys_outside_it_alone(blender, cmu_dir, tmp
         assert np.array_equal(co_before[:, 0], co_after[:, 0])
         changed_frames |= set(co_before[co_before[:, 1] != co_after[:, 1], 0].astype(int))
     assert changed_frames and min(changed_frames) >= 100 and max(changed_frames) <= 220
+
+
+def test_a_plain_bvh_import_is_cleaned_on_the_fast_paths_where_this_blender_keeps_its_curves(
+    blender, cmu_dir, tmp_path
+):
+    obj = import_bvh(cmu_dir / "02_01.bvh", tmp_path)
+    action, anim = obj.animation_data.action, obj.animation_data
+    curves = addon("blender_io").action_fcurves(obj)
+    paths = {(fc.data_path, fc.array_index) for fc in curves}
+    assert len(paths) == 3 * len(obj.pose.bones) + 3  # every bone's rotation, and the root's location
+    if bpy.app.version >= (4, 4, 0):  # layered: the curves are the channelbag of the object's slot
+        assert anim.action_slot is not None
+        bag = action.layers[0].strips[0].channelbag(anim.action_slot)
+        assert {(fc.data_path, fc.array_index) for fc in bag.fcurves} == paths
+    else:
+        assert {(fc.data_path, fc.array_index) for fc in action.fcurves} == paths
+    if bpy.app.version >= (5, 0, 0):
+        assert not hasattr(action, "fcurves")  # removed in 5.0: nothing may lean on it
+    before = keys_snapshot(obj)
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT", keep_original=False) == {"FINISHED"}
+    summary = json.loads(obj.eld_last_summary)
+    assert summary["read_path"] == "fast" and summary["frames"] == 344
+    after = keys_snapshot(obj)
+    assert after.keys() == before.keys()  # written back into the same curves, one key per frame kept
+    assert all(len(after[k][0]) == len(before[k][0]) for k in before)
+    assert not same_keys(before, after)
