@@ -159,7 +159,14 @@ def motion_positions(motion: Motion) -> npt.NDArray[np.float64]:
 
 def tail_positions(skeleton: Skeleton, positions: npt.NDArray, world_rotations: npt.NDArray) -> npt.NDArray:
     """World position of each joint's bone tail, (frames, joints, 3)."""
-    return positions + (world_rotations @ skeleton.tail_offsets[:, :, None])[..., 0]
+    # Column by column: a stacked matmul broadcasting (joints, 3, 1) runs 3x3 products one by one.
+    offsets = skeleton.tail_offsets
+    return (
+        positions
+        + world_rotations[..., 0] * offsets[:, 0, None]
+        + world_rotations[..., 1] * offsets[:, 1, None]
+        + world_rotations[..., 2] * offsets[:, 2, None]
+    )
 
 
 def rest_positions(skeleton: Skeleton) -> npt.NDArray[np.float64]:
