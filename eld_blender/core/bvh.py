@@ -168,7 +168,7 @@ def format_bvh(motion: Motion, precision: int = 6) -> str:
     children: dict[int, list[int]] = {}
     for j, p in enumerate(skel.parents):
         children.setdefault(int(p), []).append(j)
-    labels = [label.split(":", 1) for label in skel.channel_names]
+    labels = [label.rsplit(":", 1) for label in skel.channel_names]  # joint names may hold ":" (mixamorig:Hips)
     lines = ["HIERARCHY"]
 
     def emit(j: int, depth: int) -> None:

@@ -218,3 +218,35 @@ def test_an_output_folder_that_would_overwrite_inputs_is_refused(library, tmp_pa
     run = _run(_module_form([copy], copy, "--recursive"), tmp_path)
     assert run.returncode == 2 and "would overwrite the input" in run.stderr
     assert _digest(copy) == before
+
+
+def test_a_take_with_namespaced_joint_names_is_written_back_readable_by_both_readers(cmu_dir, tmp_path, blender):
+    import dataclasses
+
+    from eld_blender.core.bvh import write_bvh
+    from eld_blender.core.skeleton import motion_positions
+
+    motion = read_bvh(cmu_dir / "02_01.bvh")
+    skeleton = motion.skeleton
+    renamed = dataclasses.replace(
+        motion,
+        skeleton=dataclasses.replace(
+            skeleton,
+            joint_names=tuple("mixamorig:" + n for n in skeleton.joint_names),
+            channel_names=tuple("mixamorig:" + label for label in skeleton.channel_names),
+        ),
+    )
+    source = tmp_path / "in" / "namespaced.bvh"
+    source.parent.mkdir()
+    write_bvh(renamed, source)
+    out = tmp_path / "out"
+    run = _run(_module_form([source], out, "--quiet"), tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    cleaned = read_bvh(out / "namespaced.bvh")  # our reader
+    assert cleaned.skeleton.channel_names == renamed.skeleton.channel_names
+    moved = np.linalg.norm(motion_positions(cleaned) - motion_positions(motion), axis=-1)
+    assert 0.05 < moved.mean() < 3.0  # cleaned, not copied
+    obj = import_bvh(out / "namespaced.bvh", tmp_path)  # Blender's importer
+    assert len(obj.pose.bones) == len(skeleton.joint_names)
+    assert all(b.name.startswith("mixamorig:") for b in obj.pose.bones)
+    assert len(keys_snapshot(obj)) == 3 * len(obj.pose.bones) + 3

@@ -198,3 +198,27 @@ def test_joints_without_channels_and_partial_channel_sets():
     positions = motion_positions(motion)
     np.testing.assert_allclose(positions[:, 0], [[3, 5, 0], [3, 7, 0]], atol=1e-12)  # x stays at the offset
     np.testing.assert_allclose(positions[0, 2], [3, 25, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize("prefix", ["mixamorig:", "Armature|", "rig.DEF-", "a:b:"])
+def test_joint_names_with_namespaces_and_punctuation_write_back_readable(cmu_dir, tmp_path, prefix):
+    import dataclasses
+
+    from eld_blender.core.bvh import write_bvh
+    from eld_blender.core.skeleton import motion_positions
+
+    motion = read_bvh(cmu_dir / "09_01.bvh")
+    skeleton = motion.skeleton
+    names = tuple(prefix + n for n in skeleton.joint_names)
+    labels = tuple(prefix + label for label in skeleton.channel_names)  # "mixamorig:hip:Xrotation"
+    renamed = dataclasses.replace(
+        motion, skeleton=dataclasses.replace(skeleton, joint_names=names, channel_names=labels)
+    )
+    out = tmp_path / "renamed.bvh"
+    write_bvh(renamed, out)
+    text = out.read_text()
+    assert text.count("CHANNELS") == sum(1 for j in range(len(names)) if skeleton.rotation_channels[j].max() >= 0)
+    again = read_bvh(out)
+    assert again.skeleton.joint_names == names and again.skeleton.channel_names == labels
+    np.testing.assert_allclose(again.channels, motion.channels, atol=1e-6)
+    assert np.abs(motion_positions(again) - motion_positions(motion)).max() < 1e-3
