@@ -92,8 +92,10 @@ class Options:
     def custom_range(self) -> tuple[int, int] | None:
         if self.frame_range == "ACTION":
             return None
-        start, end = self.frame_range.split("-")
-        return int(start), int(end)
+        start, end = (int(v) for v in self.frame_range.split("-"))
+        if start > end:
+            raise ValueError(f"the frame range {self.frame_range} ends before it starts")
+        return start, end
 
 
 def parser() -> argparse.ArgumentParser:
@@ -558,8 +560,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         options.custom_range()
-    except ValueError:
-        parser().error(f"--frame-range must be ACTION or START-END, not {args.frame_range!r}")
+    except ValueError as exc:
+        parser().error(f"--frame-range must be ACTION or START-END with START <= END, not {args.frame_range!r} ({exc})")
     tasks = [(path, Path(args.output) / relative) for path, relative in find_inputs(args.inputs, args.recursive)]
     if not tasks:
         parser().error("no .bvh, .fbx or .blend files found in the inputs")

@@ -14,6 +14,19 @@ import numpy as np
 from .skeleton import Motion, Skeleton, default_tail_offsets
 
 _AXES = {"x": 0, "y": 1, "z": 2}
+#: Reader limits, far above any rig (human rigs nest 10 to 30 deep): past them a file is refused.
+MAX_DEPTH = 256  # nested joints; the writer recurses once per level
+MAX_CHANNELS = 6  # per joint: three positions and three rotations
+#: Frame Times outside this range (seconds) are no capture rate (10,000 fps to 0.1 fps)
+FRAME_TIME_RANGE_S = (1e-4, 10.0)
+#: Values beyond this many times the rig's size (positions) or this many degrees (rotations) are refused:
+#: no take moves that far, and past it float precision is gone from the maths.
+ABSURD_FACTOR = 1e6
+
+
+def _shown(token: str, most: int = 40) -> str:
+    """A token for a message, cut short: a hostile file's token may be megabytes long."""
+    return repr(token if len(token) <= most else token[:most] + "...")
 
 
 class BVHError(ValueError):
@@ -55,6 +68,8 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
             tok = tokens[i]
             if tok in ("ROOT", "JOINT"):
                 name = tokens[i + 1]
+                if len(stack) >= MAX_DEPTH:
+                    raise BVHError(f"{source or 'BVH'}: joints nested deeper than {MAX_DEPTH} (at {_shown(name)})")
                 base, n = name, 1
                 while name in names:  # duplicate names exist in the wild; Blender suffixes .001 too
                     name, n = f"{base}.{n:03d}", n + 1
@@ -81,18 +96,23 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
             elif tok == "CHANNELS":
                 count = int(tokens[i + 1])
                 joint = len(names) - 1
+                if not 0 <= count <= MAX_CHANNELS:
+                    raise BVHError(
+                        f"{source or 'BVH'}: joint {_shown(names[joint])} has {count} channels "
+                        f"(at most {MAX_CHANNELS}: three positions and three rotations)"
+                    )
                 rot, pos, order = [-1, -1, -1], [-1, -1, -1], ""
                 for name in tokens[i + 2 : i + 2 + count]:
                     low = name.lower()
+                    kind = rot if low.endswith("rotation") else pos if low.endswith("position") else None
+                    if kind is None or low[0] not in _AXES or len(low) != 9:
+                        raise BVHError(f"{source or 'BVH'}: unknown channel {_shown(name)}")
                     axis = _AXES[low[0]]
-                    col = len(channel_names)
-                    if low.endswith("rotation"):
-                        rot[axis] = col
+                    if kind[axis] >= 0:
+                        raise BVHError(f"{source or 'BVH'}: joint {_shown(names[joint])} repeats channel {name}")
+                    kind[axis] = len(channel_names)
+                    if kind is rot:
                         order += low[0].upper()
-                    elif low.endswith("position"):
-                        pos[axis] = col
-                    else:
-                        raise BVHError(f"{source}: unknown channel {name}")
                     channel_names.append(f"{names[joint]}:{name}")
                 rot_cols[joint], pos_cols[joint] = rot, pos
                 # BVH lists rotations outermost first; Blender's order names the first applied. Axes a
@@ -101,11 +121,13 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                 orders[joint] = applied + "".join(a for a in "XYZ" if a not in applied)
                 i += 2 + count
             else:
-                raise BVHError(f"{source}: unexpected token {tok!r} in HIERARCHY")
+                raise BVHError(f"{source or 'BVH'}: unexpected token {_shown(tok)} in HIERARCHY")
         if stack:
             raise BVHError(f"{source}: unbalanced braces in HIERARCHY")
-    except (IndexError, KeyError) as exc:
-        raise BVHError(f"{source or 'BVH'}: malformed HIERARCHY ({exc})") from exc
+    except (IndexError, KeyError, ValueError) as exc:
+        if isinstance(exc, BVHError):
+            raise
+        raise BVHError(f"{source or 'BVH'}: malformed HIERARCHY ({_shown(str(exc), 80)})") from exc
     # A joint without a CHANNELS line animates nothing.
     none = [-1, -1, -1]
     rot_list = [rot_cols.get(j, none) for j in range(len(names))]
@@ -118,6 +140,13 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         frame_time = float(lines[1].split(":")[1])
     except (IndexError, ValueError) as exc:
         raise BVHError(f"{source or 'BVH'}: bad Frames/Frame Time header") from exc
+    if n_frames < 1:
+        raise BVHError(f"{source or 'BVH'}: the take has no frames (Frames: {n_frames})")
+    low, high = FRAME_TIME_RANGE_S
+    if not (np.isfinite(frame_time) and low <= frame_time <= high):
+        raise BVHError(
+            f"{source or 'BVH'}: Frame Time {frame_time:g} s is no capture rate (expected {low:g} to {high:g} s)"
+        )
     n_channels = len(channel_names)
     body = " ".join(lines[2:])
     values = np.fromstring(body, dtype=np.float64, sep=" ")  # C speed; stops at anything non-numeric
@@ -130,14 +159,11 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         raise BVHError(
             f"{source or 'BVH'}: MOTION holds {values.size} values, expected {n_frames} frames x {n_channels} channels"
         )
-    if not np.all(np.isfinite(values)):
-        raise BVHError(f"{source or 'BVH'}: MOTION holds NaN or infinite values")
-    if frame_time <= 0:
-        raise BVHError(f"{source or 'BVH'}: Frame Time must be positive")
     channels = values.reshape(n_frames, n_channels)
+    offsets_arr = np.array(offsets, dtype=np.float64).reshape(-1, 3)
+    _check_values(channels, channel_names, offsets_arr, source or "BVH")
 
     parents_arr = np.array(parents, dtype=np.int64)
-    offsets_arr = np.array(offsets, dtype=np.float64).reshape(-1, 3)
     tails = default_tail_offsets(parents_arr, offsets_arr)
     for joint, vec in end_sites.items():
         tails[joint] = vec if np.linalg.norm(vec) > 1e-3 else np.add(vec, [0.0, 0.1, 0.0])
@@ -155,6 +181,23 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
     if drop_first_frame:
         channels = channels[1:]
     return Motion(skeleton, channels.copy(), frame_time, source)
+
+
+def _check_values(channels: np.ndarray, labels: list[str], offsets: np.ndarray, source: str) -> None:
+    """Refuse NaN, infinite and absurd channel values, naming the first such frame and channel."""
+    rig_size = max(float(np.abs(offsets).sum()), 1.0)  # the sum of all offsets: longer than any chain
+    position = np.array([label.lower().endswith("position") for label in labels], dtype=bool)
+    limit = np.where(position, ABSURD_FACTOR * rig_size, ABSURD_FACTOR)  # units of the file; degrees
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(channels) | (np.abs(channels) > limit)
+    if bad.any():
+        frame, column = (int(v) for v in np.argwhere(bad)[0])
+        value = channels[frame, column]
+        what = "NaN or infinite" if not np.isfinite(value) else f"absurd ({value:.3g}, the rig is {rig_size:.3g} long)"
+        raise BVHError(
+            f"{source}: MOTION holds {what} values: frame {frame + 1}, channel {_shown(labels[column], 60)}"
+            f" ({int(bad.sum())} such values)"
+        )
 
 
 def read_bvh(path: str | os.PathLike, drop_first_frame: bool = False) -> Motion:

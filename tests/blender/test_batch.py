@@ -169,6 +169,11 @@ def test_bad_usage_exits_with_2(tmp_path):
     assert run.returncode == 2 and "-o" in run.stderr
     run = _run(_module_form([empty], tmp_path / "o", "--strength", "3"), tmp_path)
     assert run.returncode == 2
+    take = tmp_path / "take.bvh"
+    take.write_text("")  # never read: the usage error comes before any file (an empty one would fail with 1)
+    run = _run(_module_form([take], tmp_path / "o", "--frame-range", "10-5"), tmp_path)
+    assert run.returncode == 2 and "ends before it starts" in run.stderr  # before any file is touched
+    assert not (tmp_path / "o").exists()
 
 
 def test_an_unreadable_path_is_reported_and_the_run_goes_on(library, tmp_path):

@@ -222,3 +222,54 @@ def test_joint_names_with_namespaces_and_punctuation_write_back_readable(cmu_dir
     assert again.skeleton.joint_names == names and again.skeleton.channel_names == labels
     np.testing.assert_allclose(again.channels, motion.channels, atol=1e-6)
     assert np.abs(motion_positions(again) - motion_positions(motion)).max() < 1e-3
+
+
+def _deep_chain(depth: int) -> str:
+    opening = "".join(f"JOINT j{k}\n{{\nOFFSET 0 1 0\nCHANNELS 1 Xrotation\n" for k in range(depth))
+    return (
+        "HIERARCHY\nROOT r\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n" + opening + "End Site\n{\nOFFSET 0 1 0\n}\n"
+        + "}\n" * (depth + 1) + "MOTION\nFrames: 1\nFrame Time: 0.1\n" + " ".join(["0"] * (depth + 1)) + "\n"
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (SYNTHETIC.replace("CHANNELS 4 Yposition", "CHANNELS 7 Xposition Zposition Xrotation Yposition")
+         .replace("5 0 0 0 90 0", "5 0 0 0 90 0 1 2 3").replace("7 0 0 0 0 90", "7 0 0 0 0 90 1 2 3"),
+         "has 7 channels"),
+        (SYNTHETIC.replace("Xrotation Zrotation", "Xrotation Xrotation"), "repeats channel Xrotation"),
+        (SYNTHETIC.replace("Zrotation Xrotation Yrotation", "Zrotation Xrotation Wrotation"), "unknown channel"),
+        (SYNTHETIC.replace("Frame Time: 0.1", "Frame Time: nan"), "Frame Time nan s is no capture rate"),
+        (SYNTHETIC.replace("Frame Time: 0.1", "Frame Time: inf"), "Frame Time inf s is no capture rate"),
+        (SYNTHETIC.replace("Frame Time: 0.1", "Frame Time: 1e-300"), "Frame Time 1e-300 s is no capture rate"),
+        (SYNTHETIC.replace("Frame Time: 0.1", "Frame Time: 0"), "no capture rate"),
+        (SYNTHETIC.replace("Frames: 2", "Frames: 0").split("5 0 0")[0], r"the take has no frames \(Frames: 0\)"),
+        (SYNTHETIC.replace("7 0 0 0 0 90", "1e308 0 0 0 0 90"), r"absurd \(1e\+308.*frame 2, channel 'a:Yposition'"),
+        (SYNTHETIC.replace("7 0 0 0 0 90", "7 0 0 0 nan 90"), r"NaN or infinite values: frame 2, channel .c:Xrot"),
+        (SYNTHETIC.replace("JOINT b", "JOINT b\n  SCALE 1 1 1"), "unexpected token 'SCALE' in HIERARCHY"),
+        (_deep_chain(10_000), "nested deeper than 256"),
+    ],
+    ids=["7-channels", "repeated-channel", "unknown-channel", "frame-time-nan", "frame-time-inf", "frame-time-tiny",
+         "frame-time-zero", "no-frames", "absurd-position", "nan-rotation", "unknown-token", "10000-deep"],
+)  # fmt: skip
+def test_hostile_files_are_refused_with_a_message_naming_what_is_wrong(text, message):
+    with pytest.raises(BVHError, match=message) as caught:
+        parse_bvh(text, source="take.bvh")
+    assert str(caught.value).startswith("take.bvh: ") and len(str(caught.value)) < 300
+
+
+def test_a_huge_token_is_not_quoted_whole():
+    text = SYNTHETIC.replace("JOINT b", "JOINT b\n" + "x" * 1_000_000)
+    with pytest.raises(BVHError, match="unexpected token 'xxx") as caught:
+        parse_bvh(text, source="take.bvh")
+    assert len(str(caught.value)) < 200
+
+
+def test_a_chain_as_deep_as_the_limit_reads_and_writes(tmp_path):
+    from eld_blender.core.bvh import MAX_DEPTH, write_bvh
+
+    motion = parse_bvh(_deep_chain(MAX_DEPTH - 1))
+    assert motion.skeleton.n_joints == MAX_DEPTH
+    write_bvh(motion, tmp_path / "deep.bvh")
+    assert read_bvh(tmp_path / "deep.bvh").skeleton.n_joints == MAX_DEPTH
