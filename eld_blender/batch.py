@@ -98,6 +98,34 @@ class Options:
         return start, end
 
 
+def _report_path_problem(path: Path) -> str | None:
+    """Why the report cannot be written at ``path`` (checked before any work), or None."""
+    if path.is_dir():
+        return "it is a folder"
+    existing = next(parent for parent in path.parents if parent.exists())
+    if not existing.is_dir():
+        return f"{existing} is a file, not a folder"
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        probe = path.with_name(f".{path.name}.probe-{os.getpid()}")
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
+
+
+def _finite(value):
+    """The report with NaN and infinite numbers as null: strict JSON that every reader takes."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="eld_blender.batch", description="Denoise every armature's animation in .bvh, .fbx and .blend files."
@@ -574,6 +602,10 @@ def main(argv: list[str] | None = None) -> int:
         if resolved in targets:
             parser().error(f"{targets[resolved]} and {path} would both be written to {target}")
         targets[resolved] = path
+    if args.report:
+        problem = _report_path_problem(args.report)
+        if problem:
+            parser().error(f"cannot write the report to {args.report}: {problem}")
     jobs, threads = plan_jobs(args.jobs, len(tasks), os.cpu_count() or 1)
     options = replace(options, threads=threads)
     progress = Progress(len(tasks), args.quiet)
@@ -589,8 +621,9 @@ def main(argv: list[str] | None = None) -> int:
         records = _run_workers(tasks, options, jobs, args.skip_existing, progress)
     report = {"files": records, "totals": totals(records), "options": asdict(options)}
     if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(report, indent=1))
+        partial = args.report.with_name(f".{args.report.name}.partial-{os.getpid()}")
+        partial.write_text(json.dumps(_finite(report), indent=1, allow_nan=False))
+        os.replace(partial, args.report)
     if not args.quiet:
         t = report["totals"]
         summary = f"done: {t['ok']} ok, {t['failed']} failed, {t['skipped']} skipped, {t['frames']} frames"

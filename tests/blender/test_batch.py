@@ -255,3 +255,20 @@ def test_a_take_with_namespaced_joint_names_is_written_back_readable_by_both_rea
     assert len(obj.pose.bones) == len(skeleton.joint_names)
     assert all(b.name.startswith("mixamorig:") for b in obj.pose.bones)
     assert len(keys_snapshot(obj)) == 3 * len(obj.pose.bones) + 3
+
+
+def test_a_report_path_that_cannot_be_written_is_a_usage_error_before_any_work(library, tmp_path):
+    folder = tmp_path / "a_folder"
+    folder.mkdir()
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    for report, why in ((folder, "it is a folder"), (a_file / "sub" / "r.json", "a_file is a file, not a folder")):
+        out = tmp_path / "out"
+        run = _run(_module_form([library / "02_01.bvh"], out, "--report", report), tmp_path)
+        assert run.returncode == 2 and "cannot write the report" in run.stderr and why in run.stderr, run.stderr
+        assert not out.exists()  # refused before any file was cleaned
+    report = tmp_path / "deep" / "r.json"
+    run = _run(_module_form([library / "02_01.bvh"], tmp_path / "out", "--report", report, "--quiet"), tmp_path)
+    assert run.returncode == 0, run.stderr[-3000:]
+    json.loads(report.read_text(), parse_constant=lambda c: pytest.fail(f"{c} is not strict JSON"))
+    assert not [p for p in report.parent.iterdir() if p.name.startswith(".")]  # no probe or partial left
