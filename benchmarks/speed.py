@@ -139,10 +139,7 @@ def main(argv=None) -> int:
         butterworth_s = min(butterworth_runs)
         stages = summary["timings"]
         total_s = summary["seconds"]
-        import numpy
-
-        blender = f"Blender {bpy.app.version_string}, Python {sys.version.split()[0]}, numpy {numpy.__version__}"
-        print(blender)
+        print(f"Blender {bpy.app.version_string}, Python {sys.version.split()[0]}, numpy {np.__version__}")
         print(f"take: {args.frames} frames, {len(obj.pose.bones)} bones ({len(TAKES)} CMU takes joined)")
         print(f"  fastest of {args.repeat} runs each; operator runs "
               + ", ".join(f"{r['seconds']:.3f}" for r in runs) + " s, Butterworth runs "
@@ -156,7 +153,7 @@ def main(argv=None) -> int:
         record = dict(
             blender=bpy.app.version_string,
             python=sys.version.split()[0],
-            numpy=numpy.__version__,
+            numpy=np.__version__,
             frames=args.frames,
             total_s=total_s,
             butterworth_s=butterworth_s,

@@ -6,12 +6,12 @@ Each zip carries one onnxruntime wheel per Python that Blender has bundled in th
 (3.11 for Blender 4.2 to 5.0, 3.13 from 5.1); Blender's extension system installs the one whose
 tags match the running Python. The wheels are fetched from PyPI at build time
 (``pip download --platform ...``, cached under ``build/wheel-cache``) and never committed. Only
-the onnxruntime wheel itself is carried: its
-declared dependencies (coloredlogs, flatbuffers, packaging, protobuf, sympy) serve its offline
-tools (quantisation, transformer optimisation), not ``InferenceSession``, and numpy comes with
-Blender. The package, the manifest with ``platforms`` and ``wheels`` added, and the wheels are
-staged, then Blender's own extension CLI (``blender_ext.py``, run under plain Python) builds with
-``--split-platforms`` and validates each zip.
+the onnxruntime wheels themselves are carried: their declared dependencies (coloredlogs,
+flatbuffers, packaging, protobuf, sympy) serve its offline tools (quantisation, transformer
+optimisation), not ``InferenceSession``, and numpy comes with Blender. The package, the
+manifest with ``platforms`` and ``wheels`` added, and the wheels are staged, then Blender's own
+extension CLI (``blender_ext.py``, run under plain Python) builds with ``--split-platforms`` and
+validates each zip.
 """
 
 from __future__ import annotations

@@ -45,12 +45,13 @@ def read_bvh_text(path: str | os.PathLike) -> str:
 
 def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Motion:
     """Parse BVH text. ``drop_first_frame`` drops frame 0 (the CMU conversion's added T-pose)."""
+    where = source or "BVH"  # what every message starts with
     head, sep, motion_text = text.partition("MOTION")
     if not sep:
-        raise BVHError(f"{source or 'BVH'}: no MOTION section")
+        raise BVHError(f"{where}: no MOTION section")
     tokens = head.split()
     if not tokens or tokens[0] != "HIERARCHY":
-        raise BVHError(f"{source or 'BVH'}: does not start with HIERARCHY")
+        raise BVHError(f"{where}: does not start with HIERARCHY")
 
     names: list[str] = []
     parents: list[int] = []
@@ -69,7 +70,7 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
             if tok in ("ROOT", "JOINT"):
                 name = tokens[i + 1]
                 if len(stack) >= MAX_DEPTH:
-                    raise BVHError(f"{source or 'BVH'}: joints nested deeper than {MAX_DEPTH} (at {_shown(name)})")
+                    raise BVHError(f"{where}: joints nested deeper than {MAX_DEPTH} (at {_shown(name)})")
                 base, n = name, 1
                 while name in names:  # duplicate names exist in the wild; Blender suffixes .001 too
                     name, n = f"{base}.{n:03d}", n + 1
@@ -98,7 +99,7 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                 joint = len(names) - 1
                 if not 0 <= count <= MAX_CHANNELS:
                     raise BVHError(
-                        f"{source or 'BVH'}: joint {_shown(names[joint])} has {count} channels "
+                        f"{where}: joint {_shown(names[joint])} has {count} channels "
                         f"(at most {MAX_CHANNELS}: three positions and three rotations)"
                     )
                 rot, pos, order = [-1, -1, -1], [-1, -1, -1], ""
@@ -106,10 +107,10 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                     low = name.lower()
                     kind = rot if low.endswith("rotation") else pos if low.endswith("position") else None
                     if kind is None or low[0] not in _AXES or len(low) != 9:
-                        raise BVHError(f"{source or 'BVH'}: unknown channel {_shown(name)}")
+                        raise BVHError(f"{where}: unknown channel {_shown(name)}")
                     axis = _AXES[low[0]]
                     if kind[axis] >= 0:
-                        raise BVHError(f"{source or 'BVH'}: joint {_shown(names[joint])} repeats channel {name}")
+                        raise BVHError(f"{where}: joint {_shown(names[joint])} repeats channel {name}")
                     kind[axis] = len(channel_names)
                     if kind is rot:
                         order += low[0].upper()
@@ -121,13 +122,13 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                 orders[joint] = applied + "".join(a for a in "XYZ" if a not in applied)
                 i += 2 + count
             else:
-                raise BVHError(f"{source or 'BVH'}: unexpected token {_shown(tok)} in HIERARCHY")
+                raise BVHError(f"{where}: unexpected token {_shown(tok)} in HIERARCHY")
         if stack:
-            raise BVHError(f"{source}: unbalanced braces in HIERARCHY")
+            raise BVHError(f"{where}: unbalanced braces in HIERARCHY")
+    except BVHError:
+        raise
     except (IndexError, KeyError, ValueError) as exc:
-        if isinstance(exc, BVHError):
-            raise
-        raise BVHError(f"{source or 'BVH'}: malformed HIERARCHY ({_shown(str(exc), 80)})") from exc
+        raise BVHError(f"{where}: malformed HIERARCHY ({_shown(str(exc), 80)})") from exc
     # A joint without a CHANNELS line animates nothing.
     none = [-1, -1, -1]
     rot_list = [rot_cols.get(j, none) for j in range(len(names))]
@@ -139,14 +140,12 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         n_frames = int(lines[0].split(":")[1])
         frame_time = float(lines[1].split(":")[1])
     except (IndexError, ValueError) as exc:
-        raise BVHError(f"{source or 'BVH'}: bad Frames/Frame Time header") from exc
+        raise BVHError(f"{where}: bad Frames/Frame Time header") from exc
     if n_frames < 1:
-        raise BVHError(f"{source or 'BVH'}: the take has no frames (Frames: {n_frames})")
+        raise BVHError(f"{where}: the take has no frames (Frames: {n_frames})")
     low, high = FRAME_TIME_RANGE_S
     if not (np.isfinite(frame_time) and low <= frame_time <= high):
-        raise BVHError(
-            f"{source or 'BVH'}: Frame Time {frame_time:g} s is no capture rate (expected {low:g} to {high:g} s)"
-        )
+        raise BVHError(f"{where}: Frame Time {frame_time:g} s is no capture rate (expected {low:g} to {high:g} s)")
     n_channels = len(channel_names)
     body = " ".join(lines[2:])
     values = np.fromstring(body, dtype=np.float64, sep=" ")  # C speed; stops at anything non-numeric
@@ -154,14 +153,14 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         try:
             values = np.array(body.split(), dtype=np.float64)
         except ValueError as exc:
-            raise BVHError(f"{source or 'BVH'}: non-numeric value in MOTION") from exc
+            raise BVHError(f"{where}: non-numeric value in MOTION") from exc
     if values.size != n_frames * n_channels:
         raise BVHError(
-            f"{source or 'BVH'}: MOTION holds {values.size} values, expected {n_frames} frames x {n_channels} channels"
+            f"{where}: MOTION holds {values.size} values, expected {n_frames} frames x {n_channels} channels"
         )
     channels = values.reshape(n_frames, n_channels)
     offsets_arr = np.array(offsets, dtype=np.float64).reshape(-1, 3)
-    _check_values(channels, channel_names, offsets_arr, source or "BVH")
+    _check_values(channels, channel_names, offsets_arr, where)
 
     parents_arr = np.array(parents, dtype=np.int64)
     tails = default_tail_offsets(parents_arr, offsets_arr)

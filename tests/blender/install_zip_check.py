@@ -18,7 +18,8 @@ ADDON = "bl_ext.user_default.eld_blender"
 
 
 def keys_digest(obj) -> str:
-    """A digest of every key (frame, value, handles, interpolation) of the object's action."""
+    """A digest of every key (frame, value, handles, interpolation) of the object's action (the
+    Blender tier's ``keys_snapshot``, which this process cannot import: the repo is not on its path)."""
     digest = hashlib.sha256()
     curves = importlib.import_module(ADDON + ".blender_io").action_fcurves(obj)
     for fc in sorted(curves, key=lambda c: (c.data_path, c.array_index)):
