@@ -98,6 +98,22 @@ class Options:
         return start, end
 
 
+def _usage_problem(options: Options, output: Path) -> str | None:
+    """What is wrong with the options as a whole (checked once, before any file), or None."""
+    from .core.jointmaps import PRESETS
+    from .inference import ModelError, load_model
+
+    if options.joint_map != "AUTO" and options.joint_map not in PRESETS:
+        return f"unknown --joint-map {options.joint_map!r}; choose AUTO or one of {', '.join(PRESETS)}"
+    if output.exists() and not output.is_dir():
+        return f"-o {output} is a file, not a folder"
+    try:  # loaded once here (and cached for this process): a bad model fails the run, not every file
+        load_model(options.custom_model_path or options.model)
+    except ModelError as exc:
+        return str(exc)
+    return None
+
+
 def _report_path_problem(path: Path) -> str | None:
     """Why the report cannot be written at ``path`` (checked before any work), or None."""
     if path.is_dir():
@@ -151,14 +167,18 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def find_inputs(inputs: list[str], recursive: bool) -> list[tuple[Path, Path]]:
-    """(path, output path relative to DIR) for every motion file named or inside a named folder."""
+def find_inputs(inputs: list[str], recursive: bool, output: Path | None = None) -> list[tuple[Path, Path]]:
+    """(path, output path relative to DIR) for every motion file named or inside a named folder;
+    files inside ``output`` (an output folder within an input folder) are the run's own, left out."""
     found: list[tuple[Path, Path]] = []
+    own = output.resolve() if output is not None else None
     for item in inputs:
         path = Path(item)
         if path.is_dir():
             pattern = "**/*" if recursive else "*"
             for file in sorted(path.glob(pattern)):
+                if own is not None and own != path.resolve() and file.resolve().is_relative_to(own):
+                    continue
                 if file.is_file() and file.suffix.lower() in FORMATS:
                     found.append((file, file.relative_to(path)))
         else:  # a file (or an unreadable path, which fails as one)
@@ -558,10 +578,15 @@ def totals(records: list[dict]) -> dict:
     return out
 
 
+#: --jobs is capped at this many processes per core: past it they only queue for the cores and hold memory
+MOST_JOBS_PER_CORE = 2
+
+
 def plan_jobs(requested: int, n_files: int, cores: int) -> tuple[int, int]:
-    """(files at once, threads per file) for ``--jobs requested`` (0: one file per core)."""
+    """(files at once, threads per file) for ``--jobs requested`` (0: one file per core); never more
+    processes than files."""
     if requested:
-        return requested, 1
+        return max(1, min(requested, n_files, MOST_JOBS_PER_CORE * cores)), 1
     jobs = max(1, min(cores, n_files))
     return jobs, max(1, cores // jobs)
 
@@ -590,7 +615,13 @@ def main(argv: list[str] | None = None) -> int:
         options.custom_range()
     except ValueError as exc:
         parser().error(f"--frame-range must be ACTION or START-END with START <= END, not {args.frame_range!r} ({exc})")
-    tasks = [(path, Path(args.output) / relative) for path, relative in find_inputs(args.inputs, args.recursive)]
+    problem = _usage_problem(options, Path(args.output))
+    if problem:
+        parser().error(problem)
+    tasks = [
+        (path, Path(args.output) / relative)
+        for path, relative in find_inputs(args.inputs, args.recursive, Path(args.output))
+    ]
     if not tasks:
         parser().error("no .bvh, .fbx or .blend files found in the inputs")
     inputs = {path.resolve() for path, _ in tasks if path.exists()}

@@ -48,7 +48,17 @@ class Denoiser:
     threads: int = 1  # batches of windows run side by side (0: one per core)
 
     def run_windows(self, windows: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
-        return self._session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(windows, dtype=np.float32)})[0]
+        """(batch, window, channels) -> (batch, window, 3 joints); a model that answers otherwise is refused."""
+        out = self._session.run([OUTPUT_NAME], {INPUT_NAME: np.ascontiguousarray(windows, dtype=np.float32)})[0]
+        expected = (len(windows), self.settings.window, 3 * len(self.settings.joint_names))
+        if out.shape != expected:
+            raise ModelError(f"{os.path.basename(self.path)} gave output of shape {out.shape}, not {expected}")
+        if not np.isfinite(out).all():
+            bad = int((~np.isfinite(out)).any(axis=(1, 2)).sum())
+            raise ModelError(
+                f"{os.path.basename(self.path)} gave NaN or infinite output in {bad} of {len(out)} windows"
+            )
+        return out
 
     def body_scale(self, rest_lengths_cm: npt.NDArray | None) -> float:
         if rest_lengths_cm is None or not self.settings.reference_bone_lengths_cm:
@@ -113,7 +123,14 @@ def _load(path: str, mtime: float, threads: int) -> Denoiser:
         3 * len(settings.joint_names) + (len(settings.joint_names) if settings.mask_input else 0),
     ]:
         raise ModelError(f"{os.path.basename(path)} has unexpected inputs {[(i.name, i.shape) for i in inputs]}")
-    return Denoiser(path, meta.get("eld.name", "?"), meta.get("eld.version", "?"), settings, meta, session, threads)
+    denoiser = Denoiser(path, meta.get("eld.name", "?"), meta.get("eld.version", "?"), settings, meta, session, threads)
+    try:  # checked once, on a still window: a model that answers in the wrong shape or with NaN is refused here
+        denoiser.run_windows(np.zeros((1, *inputs[0].shape[1:]), dtype=np.float32))
+    except ModelError:
+        raise
+    except Exception as exc:  # onnxruntime's own errors for a graph that cannot run
+        raise ModelError(f"{os.path.basename(path)} does not run: {str(exc)[:200]}") from exc
+    return denoiser
 
 
 def model_file(path_or_name: str) -> str:

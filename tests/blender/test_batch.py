@@ -1,5 +1,6 @@
 """Batch cleanup of a folder of real takes (BVH, FBX, .blend) plus faulty files, both ways of running it."""
 
+import gzip
 import hashlib
 import json
 import os
@@ -15,7 +16,7 @@ import pytest
 from eld_blender.core.bvh import read_bvh
 from eld_blender.core.jointset import motion_model_positions
 
-from .takes import REPO, import_bvh, keys_snapshot
+from .takes import BUNDLED, REPO, import_bvh, keys_snapshot
 
 GOOD = {"02_01.bvh", "takes/05_06.bvh", "takes/02_01.fbx", "scenes/02_01.blend"}
 BAD = {"broken.bvh": "BVHError", "takes/no_armature.fbx": "no armature"}
@@ -223,6 +224,20 @@ def test_an_output_folder_that_would_overwrite_inputs_is_refused(library, tmp_pa
     run = _run(_module_form([copy], copy, "--recursive"), tmp_path)
     assert run.returncode == 2 and "would overwrite the input" in run.stderr
     assert _digest(copy) == before
+
+
+def test_an_output_folder_inside_the_input_folder_is_left_out_of_the_inputs_and_the_run_resumes(tmp_path):
+    copy = tmp_path / "lib"
+    (copy / "sub").mkdir(parents=True)
+    with gzip.open(BUNDLED / "09_06.bvh.gz", "rb") as fin:
+        (copy / "sub" / "09_06.bvh").write_bytes(fin.read())
+    out = copy / "cleaned"
+    for flags in ((), ("--skip-existing",)):  # a second run sees its own outputs as outputs, not inputs
+        run = _run(_module_form([copy], out, "--recursive", "--report", tmp_path / "r.json", *flags), tmp_path)
+        assert run.returncode == 0, run.stderr[-3000:]
+        report = json.loads((tmp_path / "r.json").read_text())
+        assert [Path(r["path"]).relative_to(copy).as_posix() for r in report["files"]] == ["sub/09_06.bvh"]
+    assert report["files"][0]["status"] == "skipped" and (out / "sub" / "09_06.bvh").is_file()
 
 
 def test_a_take_with_namespaced_joint_names_is_written_back_readable_by_both_readers(cmu_dir, tmp_path, blender):

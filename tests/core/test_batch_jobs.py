@@ -11,7 +11,9 @@ from eld_blender.batch import main, plan_jobs
     [
         (1, 20, 2, (1, 1)),  # --jobs 1: one file at a time, one core (a quiet background run)
         (2, 20, 2, (2, 1)),
-        (3, 20, 2, (3, 1)),  # asked for more than the cores: as asked
+        (3, 20, 2, (3, 1)),  # asked for more than the cores: as asked ...
+        (1000, 20, 2, (4, 1)),  # ... up to two per core
+        (8, 3, 8, (3, 1)),  # never more processes than files
         (0, 20, 2, (2, 1)),  # default: one file per core
         (0, 1, 2, (1, 2)),  # one file: it gets both cores
         (0, 3, 8, (3, 2)),  # fewer files than cores: the cores are shared out
@@ -27,3 +29,27 @@ def test_negative_jobs_is_bad_usage(tmp_path, capsys):
         main([str(tmp_path), "-o", str(tmp_path / "out"), "--jobs", "-1"])
     assert exit_info.value.code == 2
     assert "--jobs must be 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--joint-map", "rigify_typo"], "unknown --joint-map 'rigify_typo'"),
+        (["--model", "absent.onnx"], "model file not found"),
+    ],
+)
+def test_bad_options_are_usage_errors_before_any_file(tmp_path, capsys, flags, message):
+    take = tmp_path / "take.bvh"
+    take.write_text("")  # never read: an empty take would fail as a file (exit 1), not as usage
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(take), "-o", str(tmp_path / "out"), *flags])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_output_that_is_a_file_is_a_usage_error(tmp_path, capsys):
+    (tmp_path / "take.bvh").write_text("")
+    (tmp_path / "out").write_text("a file")
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path / "take.bvh"), "-o", str(tmp_path / "out")])
+    assert exit_info.value.code == 2 and "is a file, not a folder" in capsys.readouterr().err

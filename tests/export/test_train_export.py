@@ -9,7 +9,7 @@ import torch
 
 from eld_blender.core.jointset import MODEL_JOINTS
 from eld_blender.core.pipeline import PipelineSettings
-from eld_blender.inference import ModelError, load_model
+from eld_blender.inference import OUTPUT_NAME, ModelError, load_model, shipped_model_path
 from model_export import export
 
 
@@ -52,3 +52,42 @@ def test_corrupt_model_file_gives_a_clear_error(tmp_path):
         load_model(str(bad))
     with pytest.raises(ModelError, match="not found"):
         load_model(str(tmp_path / "absent.onnx"))
+
+
+def _model_from_the_shipped_one(tmp_path, name: str, tail) -> str:
+    """The shipped eld with ``tail(graph, output)`` nodes after its output: same inputs and metadata."""
+    from onnx import helper
+
+    model = onnx.load(shipped_model_path("eld"))
+    graph = model.graph
+    old = graph.output[0]
+    old.name = "raw"
+    for node in graph.node:
+        node.output[:] = ["raw" if o == OUTPUT_NAME else o for o in node.output]
+    graph.node.extend(tail(helper, "raw", OUTPUT_NAME))
+    graph.output[0].CopyFrom(helper.make_tensor_value_info(OUTPUT_NAME, onnx.TensorProto.FLOAT, None))
+    path = tmp_path / f"{name}.onnx"
+    onnx.save(model, path)
+    return str(path)
+
+
+def test_a_model_with_the_wrong_output_shape_or_nan_output_is_refused_on_load(tmp_path):
+    def wrong_shape(helper, raw, out):  # keeps 10 of the 66 coordinates
+        return [
+            helper.make_node("Constant", [], ["starts"], value_ints=[0]),
+            helper.make_node("Constant", [], ["ends"], value_ints=[10]),
+            helper.make_node("Constant", [], ["axes"], value_ints=[2]),
+            helper.make_node("Slice", [raw, "starts", "ends", "axes"], [out]),
+        ]
+
+    def nan_output(helper, raw, out):
+        return [
+            helper.make_node("Constant", [], ["nan"], value_float=float("nan")),
+            helper.make_node("Mul", [raw, "nan"], [out]),
+        ]
+
+    with pytest.raises(ModelError, match=r"gave output of shape \(1, 120, 10\), not \(1, 120, 66\)"):
+        load_model(_model_from_the_shipped_one(tmp_path, "shape", wrong_shape))
+    with pytest.raises(ModelError, match="gave NaN or infinite output in 1 of 1 windows"):
+        load_model(_model_from_the_shipped_one(tmp_path, "nan", nan_output))
+    assert load_model("eld").run_windows(np.zeros((3, 120, 88), np.float32)).shape == (3, 120, 66)
