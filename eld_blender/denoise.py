@@ -16,13 +16,11 @@ import bpy
 import numpy as np
 
 from . import blender_io
-from .core.cleanup import CleanupError, CleanupOptions, clean_take
+from .core.cleanup import MIN_FRAMES, CleanupError, CleanupOptions, clean_take
 from .core.jointmaps import JointMapError, joint_map_from_names, require_enough_joints
 from .core.jointset import BonePoint, JointMap, ResolvedJointMap
 from .inference import ModelError, load_model
 
-#: Fewer frames than this and there is no motion to clean.
-MIN_FRAMES = 3
 RANGE_MODES = ("ACTION", "SCENE", "CUSTOM")
 #: Read-path reasons that make writing wrong: Blender would change the written keys again.
 WRITE_BLOCKERS = ("constraints", "drivers", "the action is blended", "muted curves", "non-default inheritance",

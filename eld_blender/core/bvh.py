@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gzip
 import os
+import zlib
 
 import numpy as np
 
@@ -33,14 +34,25 @@ class BVHError(ValueError):
     """The file is not a BVH take this reader understands."""
 
 
+_GZIP_MAGIC = b"\x1f\x8b"
+_BOMS = ((b"\xef\xbb\xbf", "utf-8-sig"), (b"\xff\xfe", "utf-16"), (b"\xfe\xff", "utf-16"))
+
+
 def read_bvh_text(path: str | os.PathLike) -> str:
+    """The text of a BVH file: gzip by its content whatever its name; UTF-8, or UTF-16 or UTF-8 with a BOM."""
     path = os.fspath(path)
-    opener = gzip.open if path.endswith(".gz") else open
     try:
-        with opener(path, "rt", encoding="utf-8", errors="replace", newline=None) as handle:
-            return handle.read()
-    except (OSError, EOFError) as exc:  # gzip raises EOFError on a truncated stream
+        with open(path, "rb") as handle:
+            data = handle.read()
+        if data[:2] == _GZIP_MAGIC:
+            data = gzip.decompress(data)
+    except (OSError, EOFError, zlib.error) as exc:  # gzip: EOFError when truncated, zlib.error when corrupt
         raise BVHError(f"cannot read {path}: {exc}") from exc
+    encoding = next((name for bom, name in _BOMS if data.startswith(bom)), "utf-8")
+    text = data.decode(encoding, errors="replace")
+    if "\x00" in text[:4096]:
+        raise BVHError(f"{path}: not a text file (NUL bytes: UTF-16 without a byte-order mark, or binary data)")
+    return text.replace("\r\n", "\n").replace("\r", "\n")
 
 
 def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Motion:

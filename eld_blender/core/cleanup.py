@@ -33,6 +33,10 @@ from .skeleton import Skeleton, forward_kinematics, tail_positions
 Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 
+#: Fewer frames than this give no motion to clean (the operator and the batch both refuse them)
+MIN_FRAMES = 3
+
+
 class CleanupError(ValueError):
     """The take cannot be cleaned as asked; the message says why and what to do."""
 
@@ -152,6 +156,8 @@ def clean_take(
     n_frames = rotations.shape[0]
     if not 0.0 <= options.strength <= 1.0:
         raise CleanupError(f"strength must be between 0 and 1, not {options.strength}")
+    if n_frames < MIN_FRAMES:
+        raise CleanupError(f"the take has {n_frames} frames, fewer than {MIN_FRAMES}: nothing to clean")
     if joint_map.mapped.sum() < 2 or not joint_map.mapped[0]:
         raise CleanupError(
             "the joint map must map the hips and at least one more joint; "

@@ -273,3 +273,32 @@ def test_a_chain_as_deep_as_the_limit_reads_and_writes(tmp_path):
     assert motion.skeleton.n_joints == MAX_DEPTH
     write_bvh(motion, tmp_path / "deep.bvh")
     assert read_bvh(tmp_path / "deep.bvh").skeleton.n_joints == MAX_DEPTH
+
+
+@pytest.mark.parametrize(
+    "encode",
+    [
+        lambda text: b"\xef\xbb\xbf" + text.encode("utf-8"),  # UTF-8 with a byte-order mark
+        lambda text: text.encode("utf-16"),  # UTF-16 with its byte-order mark (as Windows tools write)
+        lambda text: gzip.compress(text.encode("utf-8")),  # gzip named .bvh
+        lambda text: text.replace("\n", "\r").encode("utf-8"),  # old Mac line ends
+    ],
+    ids=["utf8-bom", "utf16", "gzip-named-bvh", "cr"],
+)
+def test_encodings_and_compression_are_found_by_content(cmu_dir, tmp_path, encode):
+    reference = read_bvh(cmu_dir / "09_01.bvh")
+    path = tmp_path / "take.bvh"
+    path.write_bytes(encode((cmu_dir / "09_01.bvh").read_text()))
+    again = read_bvh(path)
+    assert again.skeleton.joint_names == reference.skeleton.joint_names
+    np.testing.assert_array_equal(again.channels, reference.channels)
+
+
+def test_binary_or_unmarked_utf16_files_get_a_clear_message(cmu_dir, tmp_path):
+    path = tmp_path / "take.bvh"
+    path.write_bytes((cmu_dir / "09_01.bvh").read_text().encode("utf-16-le"))  # no byte-order mark
+    with pytest.raises(BVHError, match="not a text file"):
+        read_bvh(path)
+    path.write_bytes(b"\x1f\x8b\x08\x00" + bytes(range(256)) * 4)  # gzip magic, corrupt stream
+    with pytest.raises(BVHError, match="cannot read"):
+        read_bvh(path)

@@ -59,6 +59,14 @@ def test_identity_model_and_zero_strength_change_nothing(noisy_take):
         assert result.summary["max_correction_cm"] < 1e-6
 
 
+@pytest.mark.parametrize("frames", [1, 2])
+def test_a_take_of_one_or_two_frames_is_refused_as_the_operator_refuses_it(noisy_take, frames):
+    skeleton, rot, trans, resolved, _ = noisy_take
+    with pytest.raises(CleanupError, match=f"the take has {frames} frames, fewer than 3"):
+        clean_take(skeleton, rot[:frames], trans[:frames], resolved, load_model("eld"))
+    assert clean_take(skeleton, rot[:3], trans[:3], resolved, IdentityModel()).summary["frames"] == 3
+
+
 def test_a_map_without_hips_is_refused(noisy_take):
     skeleton, rot, trans, _, _ = noisy_take
     partial = JointMap({k: v for k, v in CMU_BVH_JOINT_MAP.points.items() if k != "hip"})
