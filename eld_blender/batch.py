@@ -368,6 +368,19 @@ def _merge(records: list[dict], names: list[str]) -> dict:
     return out
 
 
+#: A report's failure message and traceback are cut to these lengths (a hostile file's token may be megabytes)
+MAX_MESSAGE, MAX_TRACEBACK = 300, 3000
+
+
+def _failure_message(path: Path, exc: Exception) -> str:
+    """``Type: message`` naming the file, at most MAX_MESSAGE characters."""
+    message = str(exc).strip()
+    if not message.startswith(str(path)):
+        message = f"{path.name}: {message}"
+    message = f"{type(exc).__name__}: {message}"
+    return message if len(message) <= MAX_MESSAGE else message[: MAX_MESSAGE - 3] + "..."
+
+
 def process_file(path: Path, target: Path, options: Options, skip_existing: bool = False) -> dict:
     """One input -> its output and its report record; never raises."""
     started = time.perf_counter()
@@ -391,8 +404,8 @@ def process_file(path: Path, target: Path, options: Options, skip_existing: bool
         details.pop("timings", None)
         record.update(details)
     except Exception as exc:  # one file's failure is reported and the run goes on
-        record.update(status="failed", error=f"{type(exc).__name__}: {exc}".strip())
-        record["traceback"] = traceback.format_exc(limit=6)
+        record.update(status="failed", error=_failure_message(path, exc))
+        record["traceback"] = traceback.format_exc(limit=6)[-MAX_TRACEBACK:]
     record["seconds"] = round(time.perf_counter() - started, 4)
     return record
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gzip
 import os
+import warnings
 import zlib
 
 import numpy as np
@@ -47,7 +48,7 @@ def read_bvh_text(path: str | os.PathLike) -> str:
         if data[:2] == _GZIP_MAGIC:
             data = gzip.decompress(data)
     except (OSError, EOFError, zlib.error) as exc:  # gzip: EOFError when truncated, zlib.error when corrupt
-        raise BVHError(f"cannot read {path}: {exc}") from exc
+        raise BVHError(f"{path}: cannot read it ({exc})") from exc
     encoding = next((name for bom, name in _BOMS if data.startswith(bom)), "utf-8")
     text = data.decode(encoding, errors="replace")
     if "\x00" in text[:4096]:
@@ -67,7 +68,7 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
 
     names: list[str] = []
     parents: list[int] = []
-    offsets: list[list[float]] = []
+    offsets: dict[int, list[float]] = {}
     orders: dict[int, str] = {}
     rot_cols: dict[int, list[int]] = {}
     pos_cols: dict[int, list[int]] = {}
@@ -101,14 +102,20 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                 i += 1
             elif tok == "OFFSET":
                 vec = [float(v) for v in tokens[i + 1 : i + 4]]
+                if len(vec) != 3:
+                    raise BVHError(f"{where}: an OFFSET with {len(vec)} values, not 3")
                 if pending_end:
                     end_sites[[s for s in stack if s >= 0][-1]] = vec
+                elif not names or len(names) - 1 in offsets:
+                    raise BVHError(f"{where}: an OFFSET that belongs to no joint, or a joint's second one")
                 else:
-                    offsets.append(vec)
+                    offsets[len(names) - 1] = vec
                 i += 4
             elif tok == "CHANNELS":
                 count = int(tokens[i + 1])
                 joint = len(names) - 1
+                if joint in rot_cols:
+                    raise BVHError(f"{where}: joint {_shown(names[joint])} has a second CHANNELS line")
                 if not 0 <= count <= MAX_CHANNELS:
                     raise BVHError(
                         f"{where}: joint {_shown(names[joint])} has {count} channels "
@@ -137,6 +144,11 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                 raise BVHError(f"{where}: unexpected token {_shown(tok)} in HIERARCHY")
         if stack:
             raise BVHError(f"{where}: unbalanced braces in HIERARCHY")
+        if not names:
+            raise BVHError(f"{where}: the HIERARCHY has no joints")
+        without = [name for j, name in enumerate(names) if j not in offsets]
+        if without:
+            raise BVHError(f"{where}: joint {_shown(without[0])} has no OFFSET")
     except BVHError:
         raise
     except (IndexError, KeyError, ValueError) as exc:
@@ -160,8 +172,13 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         raise BVHError(f"{where}: Frame Time {frame_time:g} s is no capture rate (expected {low:g} to {high:g} s)")
     n_channels = len(channel_names)
     body = " ".join(lines[2:])
-    values = np.fromstring(body, dtype=np.float64, sep=" ")  # C speed; stops at anything non-numeric
-    if values.size != n_frames * n_channels:  # find out why, the slow way, for a precise message
+    try:  # C speed; numpy warns (and will raise) where it meets anything non-numeric
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", DeprecationWarning)
+            values = np.fromstring(body, dtype=np.float64, sep=" ")
+    except (DeprecationWarning, ValueError):
+        values = None
+    if values is None or values.size != n_frames * n_channels:  # find out why, the slow way, for a precise message
         try:
             values = np.array(body.split(), dtype=np.float64)
         except ValueError as exc:
@@ -171,7 +188,7 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
             f"{where}: MOTION holds {values.size} values, expected {n_frames} frames x {n_channels} channels"
         )
     channels = values.reshape(n_frames, n_channels)
-    offsets_arr = np.array(offsets, dtype=np.float64).reshape(-1, 3)
+    offsets_arr = np.array([offsets[j] for j in range(len(names))], dtype=np.float64).reshape(-1, 3)
     _check_values(channels, channel_names, offsets_arr, where)
 
     parents_arr = np.array(parents, dtype=np.int64)

@@ -287,3 +287,33 @@ def test_a_report_path_that_cannot_be_written_is_a_usage_error_before_any_work(l
     assert run.returncode == 0, run.stderr[-3000:]
     json.loads(report.read_text(), parse_constant=lambda c: pytest.fail(f"{c} is not strict JSON"))
     assert not [p for p in report.parent.iterdir() if p.name.startswith(".")]  # no probe or partial left
+
+
+def test_a_sample_of_the_fuzz_corpus_through_the_batch_reports_every_file_and_leaves_nothing_behind(tmp_path):
+    from ..core.test_bvh_fuzz import _mutate
+
+    with gzip.open(BUNDLED / "09_06.bvh.gz", "rt") as handle:
+        text = handle.read()
+    rng = np.random.default_rng(7)
+    corpus = tmp_path / "corpus"
+    corpus.mkdir()
+    (corpus / "clean.bvh").write_text(text)
+    for case in range(16):
+        (corpus / f"mutant_{case:02d}.bvh").write_bytes(_mutate(text, rng))
+    before = _digest(corpus)
+    out, report_path = tmp_path / "out", tmp_path / "report.json"
+    run = _run(_module_form([corpus], out, "--report", report_path, "--jobs", "2", "--quiet"), tmp_path)
+    report = json.loads(report_path.read_text(), parse_constant=lambda c: pytest.fail(f"{c} is not strict JSON"))
+    statuses = {Path(r["path"]).name: r["status"] for r in report["files"]}
+    assert len(statuses) == 17 and statuses["clean.bvh"] == "ok" and set(statuses.values()) <= {"ok", "failed"}
+    failed = [r for r in report["files"] if r["status"] == "failed"]
+    assert run.returncode == (1 if failed else 0), run.stderr[-3000:]
+    assert failed, "a corpus this broken has files the batch must refuse"
+    for record in failed:  # short messages that name the file; no output for a failed file
+        assert len(record["error"]) <= 300 and Path(record["path"]).name in record["error"], record["error"]
+        assert not (out / Path(record["path"]).name).exists()
+    for record in report["files"]:
+        if record["status"] == "ok":
+            assert read_bvh(out / Path(record["path"]).name).n_frames == record["frames"]
+    assert not [p for p in out.rglob("*") if p.name.startswith(".")]  # no temporary file left
+    assert _digest(corpus) == before
