@@ -40,7 +40,9 @@ if __package__ in (None, ""):  # run as a file: blender -b --python eld_blender/
 import argparse
 import json
 import os
+import re
 import selectors
+import signal
 import subprocess
 import threading
 import time
@@ -52,6 +54,85 @@ import numpy as np
 
 FORMATS = (".bvh", ".fbx", ".blend")
 RECORD_PREFIX = "ELD-BATCH-RECORD "
+#: The exit code of a run stopped by a signal, as a shell reports it: 128 + the signal's number
+EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+_PARTIAL = re.compile(r"^\..*\.partial-(\d+)")  # the temporary names of outputs and reports, with their pid
+
+
+class Interrupted(BaseException):
+    """A signal asked the run to stop (a BaseException, so that no file's ``except Exception`` keeps going)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+class _Stop:
+    """The run's stop request: the first SIGINT or SIGTERM sets it and interrupts the main thread; the
+    lanes take no file once it is set; a second signal ends the process at once."""
+
+    def __init__(self):
+        self.event = threading.Event()
+        self.signum: int | None = None
+        self.children: list[subprocess.Popen] = []
+
+    def handle(self, signum, frame) -> None:
+        if self.event.is_set():  # a second Ctrl-C: no more waiting for anything
+            for proc in list(self.children):
+                proc.kill()
+            os._exit(EXIT_CODES.get(self.signum, 130))
+        self.signum = signum
+        self.event.set()
+        raise Interrupted(signum)
+
+    def check(self) -> None:
+        if self.event.is_set():
+            raise Interrupted(self.signum or signal.SIGINT)
+
+
+_stop = _Stop()
+
+
+@contextmanager
+def _signals_stop_the_run():
+    previous = {s: signal.signal(s, _stop.handle) for s in EXIT_CODES}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # someone else's process, or no way to ask: leave its files alone
+    return True
+
+
+def _remove_partials(folders, pids: set[int] | None = None) -> int:
+    """Remove the temporary files of runs in ``folders``: those of ``pids``, or (None) of every process
+    no longer alive (a run killed with SIGKILL). Returns how many were removed."""
+    removed = 0
+    for folder in folders:
+        try:
+            entries = list(Path(folder).iterdir())
+        except OSError:
+            continue
+        for entry in entries:
+            match = _PARTIAL.match(entry.name)
+            if match is None or not entry.is_file():
+                continue
+            pid = int(match.group(1))
+            if (pid in pids) if pids is not None else not _alive(pid):
+                entry.unlink(missing_ok=True)
+                removed += 1
+    return removed
+
+
 #: BVH (Y up) seen as Blender's BVH importer shows it (Z up): (x, y, z) -> (x, -z, y).
 Y_UP_TO_Z_UP = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
 
@@ -194,6 +275,7 @@ def _written_atomically(target: Path):
     """Yields a temporary name beside ``target`` (with its suffix: exporters check it) to write to;
     renamed onto ``target`` when the block succeeds, removed when it does not."""
     partial = target.with_name(f".{target.stem}.partial-{os.getpid()}{target.suffix}")
+    _stop.check()  # a stopped run starts no output
     try:
         yield partial
         os.replace(partial, target)
@@ -246,6 +328,7 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
         ),
         root_matrix=Y_UP_TO_Z_UP,
         first_frame=first,
+        progress=lambda _stage: _stop.check(),  # a stopped run leaves a long take between its stages
     )
     cleaned_part = motion_from_pose(part, result.rotations, result.translations)
     channels = motion.channels.copy()
@@ -449,12 +532,26 @@ def _worker_command(options: Options) -> list[str]:
     return [sys.executable, "-m", "eld_blender.batch", "--worker", "-o", "-", payload]
 
 
-def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, skip: bool, progress) -> list[dict]:
+def _run_here(tasks: list[tuple[Path, Path]], options: Options, skip: bool, progress, results: dict[int, dict]) -> None:
+    """Every file in this process, one after another, into ``results`` (by task index)."""
+    try:
+        for index, (path, target) in enumerate(tasks):
+            _stop.check()
+            results[index] = process_file(path, target, options, skip)
+            progress.update(results[index])
+    finally:
+        _unregister()
+
+
+def _run_workers(
+    tasks: list[tuple[Path, Path]], options: Options, jobs: int, skip: bool, progress, results: dict[int, dict]
+) -> None:
     """Files handed out one at a time to ``jobs - 1`` worker processes and to this process itself,
     which takes BVH files only (their path is pure numpy, safe in a thread beside the pipes) and so
     needs no start-up of its own; once it has none left to take (at once, for a library of .fbx and
     .blend files or with --plots), one more worker takes its place. A dead worker's file fails and
-    a new worker starts."""
+    a new worker starts. Records go into ``results`` (by task index) as files finish; once the run is
+    stopped no file is handed out, and the workers are stopped with it."""
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -470,12 +567,13 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
             return 0
 
     pending = sorted(enumerate(tasks), key=size, reverse=True)  # longest first: the workers end together
-    results: dict[int, dict] = {}
     selector = selectors.DefaultSelector()
     lock = threading.Lock()
 
     def take(local: bool):
         with lock:
+            if _stop.event.is_set():
+                return None
             for i, (_index, task) in enumerate(pending):
                 if not local or (task[0].suffix.lower() == ".bvh" and not options.plots):
                     return pending.pop(i)
@@ -492,11 +590,14 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
                 with lock:
                     results[index] = record
                     progress.update(record)
+        except Interrupted:  # the run was stopped: the file in hand is left unfinished
+            pass
         finally:
             os.write(wake_write, b"!")
 
     def start():
         proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        _stop.children.append(proc)
         state = {"proc": proc, "task": None, "buffer": b""}
         selector.register(proc.stdout.fileno(), selectors.EVENT_READ, state)
         feed(state)
@@ -524,10 +625,34 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
             results[state["task"]] = record
             progress.update(record)
 
-    for _ in range(min(jobs - 1, len(tasks))):
-        start()
-    here = threading.Thread(target=local_worker, name="eld-batch-local")
-    here.start()
+    here = threading.Thread(target=local_worker, name="eld-batch-local", daemon=True)
+    try:
+        for _ in range(min(jobs - 1, len(tasks))):
+            start()
+        here.start()
+        _serve(selector, wake_read, wake_write, lock, pending, tasks, start, feed, finished)
+        here.join()
+    finally:
+        if _stop.event.is_set():
+            _stop_children()
+
+
+def _stop_children(grace_s: float = 3.0) -> None:
+    """Ask every worker to stop (each removes its own temporary file), then kill those still running."""
+    for proc in _stop.children:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for proc in _stop.children:
+        try:
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _serve(selector, wake_read, wake_write, lock, pending, tasks, start, feed, finished) -> None:
+    """The pool's loop: hand out files as workers report, replace dead workers, until all have ended."""
     while selector.get_map():
         for key, _ in selector.select():
             if key.fd == wake_read:  # this process has no file left it may take: a worker takes its lane
@@ -553,37 +678,53 @@ def _run_workers(tasks: list[tuple[Path, Path]], options: Options, jobs: int, sk
                 continue
             selector.unregister(key.fd)  # the worker ended
             code = state["proc"].wait()
+            _stop.check()  # the run is stopping (the workers got the Ctrl-C too): its file is unfinished, not failed
             if state["task"] is not None:  # it died on a file
                 path, _target = tasks[state["task"]]
                 finished(state, {"path": str(path), "output": None, "status": "failed", "seconds": 0.0,
                                  "error": f"the worker process crashed on this file (exit code {code})"})  # fmt: skip
                 if pending:
                     start()
-    here.join()
-    return [results[i] for i in range(len(tasks))]
 
 
 _in_worker = False
 
 
 def worker(options: Options) -> int:
-    """Read tasks (JSON lines) from stdin, write one record line per task to stdout."""
+    """Read tasks (JSON lines) from stdin, write one record line per task to stdout. A signal, or the
+    run that started it going away, stops it at once (its temporary file removed), without a traceback."""
     global _in_worker
     _in_worker = True
+    parent = os.getppid()
+    threading.Thread(target=_stop_when_orphaned, args=(parent,), name="eld-batch-orphan", daemon=True).start()
     try:
-        for line in sys.stdin:
-            task = json.loads(line)
-            record = process_file(Path(task["path"]), Path(task["target"]), options, task["skip"])
-            sys.stdout.write(RECORD_PREFIX + json.dumps(record) + "\n")
-            sys.stdout.flush()
+        with _signals_stop_the_run():
+            for line in sys.stdin:
+                task = json.loads(line)
+                record = process_file(Path(task["path"]), Path(task["target"]), options, task["skip"])
+                sys.stdout.write(RECORD_PREFIX + json.dumps(record) + "\n")
+                sys.stdout.flush()
+    except Interrupted as stop:
+        return EXIT_CODES.get(stop.signum, 130)
+    except BrokenPipeError:  # the run is gone: nobody reads the record
+        return EXIT_CODES[signal.SIGTERM]
     finally:
         _unregister()
     return 0
 
 
+def _stop_when_orphaned(parent: int, every_s: float = 0.5) -> None:
+    """A worker whose run was killed (SIGKILL: it could not stop its workers) stops itself."""
+    while True:
+        time.sleep(every_s)
+        if os.getppid() != parent:
+            os.kill(os.getpid(), signal.SIGTERM)
+            return
+
+
 def totals(records: list[dict]) -> dict:
     out = {"files": len(records)}
-    for status in ("ok", "failed", "skipped"):
+    for status in ("ok", "failed", "skipped", "interrupted"):
         out[status] = sum(r["status"] == status for r in records)
     out["frames"] = 0
     out.update(_aggregate([r for r in records if r["status"] == "ok"]))
@@ -652,27 +793,39 @@ def main(argv: list[str] | None = None) -> int:
             parser().error(f"cannot write the report to {args.report}: {problem}")
     jobs, threads = plan_jobs(args.jobs, len(tasks), os.cpu_count() or 1)
     options = replace(options, threads=threads)
+    folders = {target.parent for _, target in tasks} | ({args.report.parent} if args.report else set())
+    _remove_partials(folders)  # what a killed run left behind
     progress = Progress(len(tasks), args.quiet)
-    if jobs == 1:
-        records = []
+    results: dict[int, dict] = {}
+    stopped = None
+    with _signals_stop_the_run():
         try:
-            for path, target in tasks:
-                records.append(process_file(path, target, options, args.skip_existing))
-                progress.update(records[-1])
-        finally:
-            _unregister()
-    else:
-        records = _run_workers(tasks, options, jobs, args.skip_existing, progress)
+            if jobs == 1:
+                _run_here(tasks, options, args.skip_existing, progress, results)
+            else:
+                _run_workers(tasks, options, jobs, args.skip_existing, progress, results)
+        except Interrupted as stop:
+            stopped = stop.signum
+            _remove_partials(folders, {os.getpid(), *(proc.pid for proc in _stop.children)})
+    records = [results.get(i) or _interrupted_record(path) for i, (path, _target) in enumerate(tasks)]
     report = {"files": records, "totals": totals(records), "options": asdict(options)}
     if args.report:
         partial = args.report.with_name(f".{args.report.name}.partial-{os.getpid()}")
         partial.write_text(json.dumps(_finite(report), indent=1, allow_nan=False))
         os.replace(partial, args.report)
-    if not args.quiet:
-        t = report["totals"]
-        summary = f"done: {t['ok']} ok, {t['failed']} failed, {t['skipped']} skipped, {t['frames']} frames"
-        print(summary, file=sys.stderr)
-    return 1 if report["totals"]["failed"] else 0
+    t = report["totals"]
+    if not args.quiet or stopped is not None:
+        word = "interrupted" if stopped is not None else "done"
+        summary = f"{word}: {t['ok']} ok, {t['failed']} failed, {t['skipped']} skipped, {t['frames']} frames"
+        print(summary + (f", {t['interrupted']} not finished" if stopped is not None else ""), file=sys.stderr)
+    if stopped is not None:  # the local lane may hold an unfinished file: nothing of this run goes on
+        sys.stderr.flush()
+        os._exit(EXIT_CODES.get(stopped, 130))
+    return 1 if t["failed"] else 0
+
+
+def _interrupted_record(path: Path) -> dict:
+    return {"path": str(path), "output": None, "status": "interrupted", "error": "the run was stopped", "seconds": 0.0}
 
 
 if __name__ == "__main__":
