@@ -112,6 +112,7 @@ extension: venv
 bench: venv venv53
 	$(PY) -m benchmarks.core_speed
 	$(PY) -m benchmarks.speed
+	$(PY) -m benchmarks.batch_memory
 	$(PY53) -m benchmarks.speed
 
 clean:

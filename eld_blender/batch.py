@@ -283,13 +283,43 @@ def _written_atomically(target: Path):
         partial.unlink(missing_ok=True)
 
 
-def _plot(target: Path, result) -> None:
-    """The before/after picture of a cleanup result beside its output."""
+def _plot(target: Path, original_positions, cleaned_positions) -> None:
+    """The before/after picture of a cleanup (joint positions, Z up) beside its output."""
     from .core.cleanup import Z_UP_TO_Y_UP
     from .plots import before_after_png
 
-    before, after = result.original_positions @ Z_UP_TO_Y_UP.T, result.cleaned_positions @ Z_UP_TO_Y_UP.T
+    before, after = original_positions @ Z_UP_TO_Y_UP.T, cleaned_positions @ Z_UP_TO_Y_UP.T
     before_after_png(before, after, target.with_suffix(target.suffix + ".png"))
+
+
+#: Peak memory of a BVH file's cleanup per byte of the file, measured (0.94 GB for a 128 MB file), with a margin
+BVH_MEMORY_PER_BYTE = 9
+
+
+def _available_memory_bytes() -> int | None:
+    """Memory the system can give without swapping (Linux's MemAvailable), or None where unknown."""
+    try:
+        with open("/proc/meminfo") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def _size(n_bytes: float) -> str:
+    return f"{n_bytes / 1e9:.1f} GB" if n_bytes >= 1e9 else f"{n_bytes / 1e6:.0f} MB"
+
+
+def _check_memory(path: Path) -> None:
+    """Refuse a take whose cleanup would not fit in the free memory, before reading it."""
+    needed, available = path.stat().st_size * BVH_MEMORY_PER_BYTE, _available_memory_bytes()
+    if available is not None and needed > available:
+        raise MemoryError(
+            f"{path.name} would need about {_size(needed)} to clean and {_size(available)} are free: "
+            "clean it in parts (--frame-range) or on a machine with more memory"
+        )
 
 
 def process_bvh(path: Path, target: Path, options: Options) -> dict:
@@ -300,6 +330,7 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
     from .core.skeleton import local_transforms
     from .inference import load_model
 
+    _check_memory(path)
     motion = read_bvh(path)
     skeleton = motion.skeleton
     resolved = joint_map_from_names(skeleton.joint_names, options.joint_map).resolve(skeleton.joint_names)
@@ -308,8 +339,10 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
     first, last = (1, motion.n_frames) if frames is None else frames  # Blender's numbering: file frame 0 is 1
     if not (1 <= first <= last <= motion.n_frames):
         raise ValueError(f"frame range {first}-{last} is outside the take's frames 1-{motion.n_frames}")
-    part = motion.frames(first - 1, last)
-    translations, rotations = local_transforms(part)
+    whole = first == 1 and last == motion.n_frames
+    part = motion if whole else motion.frames(first - 1, last)
+    # float32, as the operator reads Blender's keys: a 100,000-frame take's rotations are 155 MB, not 310
+    translations, rotations = local_transforms(part, dtype=np.float32)
     denoiser = load_model(options.custom_model_path or options.model, options.threads)
     if options.dry_run:
         return {"armatures": [path.stem], "fps": motion.fps, **analyse_take(
@@ -330,16 +363,17 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
         first_frame=first,
         progress=lambda _stage: _stop.check(),  # a stopped run leaves a long take between its stages
     )
-    cleaned_part = motion_from_pose(part, result.rotations, result.translations)
-    channels = motion.channels.copy()
-    channels[first - 1 : last] = cleaned_part.channels
-    cleaned = type(motion)(skeleton, channels, motion.frame_time_s, motion.source)
+    del rotations, translations
+    # The take was read for this file alone: its channels take the cleaned frames in place.
+    motion.channels[first - 1 : last] = motion_from_pose(part, result.rotations, result.translations).channels
     summary = result.summary
     summary.pop("seconds", None)
+    plotted = (result.original_positions, result.cleaned_positions) if options.plots else None
+    del result, part  # what the cleanup held goes before the output is written
     with _written_atomically(target) as partial:
-        write_bvh(cleaned, partial)
-    if options.plots:
-        _plot(target, result)
+        write_bvh(motion, partial)
+    if plotted is not None:
+        _plot(target, *plotted)
     return {"armatures": [path.stem], "fps": motion.fps, **summary}
 
 
@@ -414,7 +448,7 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
             else:
                 bpy.ops.export_scene.fbx(filepath=str(partial), bake_anim=True, add_leaf_bones=False)
         if options.plots:  # the first armature's
-            _plot(target, results[0])
+            _plot(target, results[0].original_positions, results[0].cleaned_positions)
     return _merge(records, [o.name for o in armatures])
 
 
@@ -635,6 +669,27 @@ def _run_workers(
     finally:
         if _stop.event.is_set():
             _stop_children()
+            for key in list(selector.get_map().values()):  # records the workers wrote before they stopped
+                if key.data is not None:
+                    _drain(key.fd, key.data, finished)
+
+
+def _drain(fd: int, state: dict, finished) -> None:
+    """Read what an ended worker left in its pipe, and take the records in it."""
+    data = state["buffer"]
+    try:
+        while chunk := os.read(fd, 65536):
+            data += chunk
+    except OSError:
+        pass
+    for line in data.split(b"\n"):
+        text = line.decode(errors="replace")
+        at = text.find(RECORD_PREFIX)
+        if at >= 0:
+            try:
+                finished(state, json.loads(text[at + len(RECORD_PREFIX) :]))
+            except json.JSONDecodeError:  # a line cut short by the signal
+                pass
 
 
 def _stop_children(grace_s: float = 3.0) -> None:

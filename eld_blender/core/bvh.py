@@ -51,18 +51,19 @@ def read_bvh_text(path: str | os.PathLike) -> str:
         raise BVHError(f"{path}: cannot read it ({exc})") from exc
     encoding = next((name for bom, name in _BOMS if data.startswith(bom)), "utf-8")
     text = data.decode(encoding, errors="replace")
+    del data  # a long take's text is 100s of MB: one copy at a time
     if "\x00" in text[:4096]:
         raise BVHError(f"{path}: not a text file (NUL bytes: UTF-16 without a byte-order mark, or binary data)")
-    return text.replace("\r\n", "\n").replace("\r", "\n")
+    return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
 
 
 def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Motion:
     """Parse BVH text. ``drop_first_frame`` drops frame 0 (the CMU conversion's added T-pose)."""
     where = source or "BVH"  # what every message starts with
-    head, sep, motion_text = text.partition("MOTION")
-    if not sep:
+    motion_at = text.find("MOTION")  # offsets into the text, not copies of it: a long take's text is 100s of MB
+    if motion_at < 0:
         raise BVHError(f"{where}: no MOTION section")
-    tokens = head.split()
+    tokens = text[:motion_at].split()
     if not tokens or tokens[0] != "HIERARCHY":
         raise BVHError(f"{where}: does not start with HIERARCHY")
 
@@ -159,10 +160,17 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
     pos_list = [pos_cols.get(j, none) for j in range(len(names))]
     order_list = tuple(orders.get(j, "XYZ") for j in range(len(names)))
 
-    lines = motion_text.strip().split("\n")
+    header, pos = [], motion_at + len("MOTION")
+    for _ in range(2):  # the Frames and Frame Time lines (blank lines before them are skipped)
+        while pos < len(text) and text[pos] in " \t\r\n":
+            pos += 1
+        end = text.find("\n", pos)
+        end = len(text) if end < 0 else end
+        header.append(text[pos:end])
+        pos = end + 1
     try:
-        n_frames = int(lines[0].split(":")[1])
-        frame_time = float(lines[1].split(":")[1])
+        n_frames = int(header[0].split(":")[1])
+        frame_time = float(header[1].split(":")[1])
     except (IndexError, ValueError) as exc:
         raise BVHError(f"{where}: bad Frames/Frame Time header") from exc
     if n_frames < 1:
@@ -171,7 +179,7 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
     if not (np.isfinite(frame_time) and low <= frame_time <= high):
         raise BVHError(f"{where}: Frame Time {frame_time:g} s is no capture rate (expected {low:g} to {high:g} s)")
     n_channels = len(channel_names)
-    body = " ".join(lines[2:])
+    body = text[pos:]
     try:  # C speed; numpy warns (and will raise) where it meets anything non-numeric
         with warnings.catch_warnings():
             warnings.simplefilter("error", DeprecationWarning)
@@ -207,8 +215,8 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         tail_offsets=tails,
     )
     if drop_first_frame:
-        channels = channels[1:]
-    return Motion(skeleton, channels.copy(), frame_time, source)
+        channels = channels[1:].copy()
+    return Motion(skeleton, channels, frame_time, source)
 
 
 def _check_values(channels: np.ndarray, labels: list[str], offsets: np.ndarray, source: str) -> None:
@@ -233,8 +241,8 @@ def read_bvh(path: str | os.PathLike, drop_first_frame: bool = False) -> Motion:
     return parse_bvh(read_bvh_text(path), source=os.fspath(path), drop_first_frame=drop_first_frame)
 
 
-def format_bvh(motion: Motion, precision: int = 6) -> str:
-    """BVH text of a take read by :func:`parse_bvh` (same hierarchy, channel order and end sites)."""
+def bvh_chunks(motion: Motion, precision: int = 6, rows_per_chunk: int = 2000):
+    """The BVH text of a take, in pieces: the hierarchy, then the motion ``rows_per_chunk`` frames at a time."""
     skel = motion.skeleton
     children: dict[int, list[int]] = {}
     for j, p in enumerate(skel.parents):
@@ -263,17 +271,28 @@ def format_bvh(motion: Motion, precision: int = 6) -> str:
     for root in children.get(-1, []):
         emit(root, 0)
     lines += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {motion.frame_time_s:.8f}"]
+    yield "\n".join(lines) + "\n"
     row_format = " ".join([f"%.{precision}f"] * motion.channels.shape[1])
-    lines += [row_format % tuple(row) for row in motion.channels.tolist()]
-    return "\n".join(lines) + "\n"
+    for start in range(0, motion.n_frames, rows_per_chunk):  # a chunk at a time: text of a long take is 100s of MB
+        rows = motion.channels[start : start + rows_per_chunk].tolist()
+        yield "\n".join(row_format % tuple(row) for row in rows) + "\n"
+
+
+def format_bvh(motion: Motion, precision: int = 6) -> str:
+    """BVH text of a take read by :func:`parse_bvh` (same hierarchy, channel order and end sites)."""
+    return "".join(bvh_chunks(motion, precision))
 
 
 def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
     """Write a take as BVH (gzip when the name ends in .gz), through a temporary name and a rename."""
     path = os.fspath(path)
-    text = format_bvh(motion)
     temp = f"{path}.part"
     opener = gzip.open if path.endswith(".gz") else open
-    with opener(temp, "wt", encoding="utf-8", newline="\n") as handle:
-        handle.write(text)
-    os.replace(temp, path)
+    try:
+        with opener(temp, "wt", encoding="utf-8", newline="\n") as handle:
+            for chunk in bvh_chunks(motion):
+                handle.write(chunk)
+        os.replace(temp, path)
+    finally:
+        if os.path.exists(temp):
+            os.unlink(temp)

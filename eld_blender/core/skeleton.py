@@ -93,24 +93,32 @@ class Motion:
         return Motion(self.skeleton, self.channels[start:stop].copy(), self.frame_time_s, self.source)
 
 
-def local_transforms(motion: Motion) -> tuple[npt.NDArray, npt.NDArray]:
-    """Per-frame local translations (frames, joints, 3) and rotations (frames, joints, 3, 3)."""
+def local_transforms(
+    motion: Motion, dtype: npt.DTypeLike = np.float64, block_frames: int = 10_000
+) -> tuple[npt.NDArray, npt.NDArray]:
+    """Per-frame local translations (frames, joints, 3) and rotations (frames, joints, 3, 3), in
+    ``dtype``, computed ``block_frames`` at a time (a long take's temporaries stay small)."""
     skel = motion.skeleton
-    values = np.concatenate([motion.channels, np.zeros((motion.n_frames, 1))], axis=1)  # column -1 reads 0
-    rot_cols = skel.rotation_channels
-    angles = np.deg2rad(values[:, rot_cols])  # (frames, joints, 3)
-    rotations = np.empty((motion.n_frames, skel.n_joints, 3, 3))
-    for order in set(skel.rotation_orders):
-        joints = [j for j, o in enumerate(skel.rotation_orders) if o == order]
-        rotations[:, joints] = euler_to_matrix(angles[:, joints], order)
+    translations = np.empty((motion.n_frames, skel.n_joints, 3), dtype=dtype)
+    rotations = np.empty((motion.n_frames, skel.n_joints, 3, 3), dtype=dtype)
+    groups = {
+        order: [j for j, o in enumerate(skel.rotation_orders) if o == order] for order in set(skel.rotation_orders)
+    }
     has_pos = np.any(skel.position_channels >= 0, axis=1)
-    positions = values[:, skel.position_channels] * skel.position_scale  # (frames, joints, 3)
-    # An axis without a channel stays at the rest offset.
-    positions = np.where(skel.position_channels[None] >= 0, positions, skel.offsets[None])
-    # Position channels replace the rest offset (in the parent's frame): express them as a
-    # translation in the joint's rest frame, which the rest rotation then carries.
-    moved = ((positions - skel.offsets[None])[:, :, None, :] @ skel.rest_rotations)[:, :, 0]
-    translations = np.where(has_pos[None, :, None], moved, 0.0)
+    for start in range(0, motion.n_frames, block_frames):
+        block = slice(start, start + block_frames)
+        channels = motion.channels[block]
+        values = np.concatenate([channels, np.zeros((len(channels), 1))], axis=1)  # column -1 reads 0
+        angles = np.deg2rad(values[:, skel.rotation_channels])  # (frames, joints, 3)
+        for order, joints in groups.items():
+            rotations[block, joints] = euler_to_matrix(angles[:, joints], order)
+        positions = values[:, skel.position_channels] * skel.position_scale  # (frames, joints, 3)
+        # An axis without a channel stays at the rest offset.
+        positions = np.where(skel.position_channels[None] >= 0, positions, skel.offsets[None])
+        # Position channels replace the rest offset (in the parent's frame): express them as a
+        # translation in the joint's rest frame, which the rest rotation then carries.
+        moved = ((positions - skel.offsets[None])[:, :, None, :] @ skel.rest_rotations)[:, :, 0]
+        translations[block] = np.where(has_pos[None, :, None], moved, 0.0)
     return translations, rotations
 
 

@@ -82,11 +82,12 @@ def test_a_signal_stops_the_batch_at_once_writes_the_report_and_the_rerun_resume
     statuses = [r["status"] for r in report["files"]]
     assert set(statuses) <= {"ok", "interrupted"} and statuses.count("interrupted") >= 1, statuses
     assert report["totals"]["interrupted"] == statuses.count("interrupted")
-    for record in report["files"]:
-        name = Path(record["path"]).name
-        assert (record["status"] == "ok") == (name in written)
-        if record["status"] == "ok":
-            assert read_bvh(out / name).n_frames == 2646
+    ok = {Path(r["path"]).name for r in report["files"] if r["status"] == "ok"}
+    # Every file reported done is written; a worker stopped between its output's rename and its record
+    # may leave one more written file per worker (whole: outputs are renamed into place), never a part.
+    assert ok <= written and len(written - ok) <= 2, (ok, written)
+    for name in written:
+        assert read_bvh(out / name).n_frames == 2646
     proc, _ = _start([twenty_takes], out, tmp_path, "--skip-existing", "--report", report_path, "--quiet")
     assert proc.wait(timeout=300) == 0
     report = json.loads(report_path.read_text())

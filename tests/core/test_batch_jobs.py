@@ -53,3 +53,19 @@ def test_an_output_that_is_a_file_is_a_usage_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main([str(tmp_path / "take.bvh"), "-o", str(tmp_path / "out")])
     assert exit_info.value.code == 2 and "is a file, not a folder" in capsys.readouterr().err
+
+
+def test_a_take_too_big_for_the_free_memory_is_refused_before_it_is_read(cmu_dir, tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from eld_blender import batch
+
+    take = cmu_dir / "02_01.bvh"  # 449 kB: about 4 MB to clean
+    monkeypatch.setattr(batch, "_available_memory_bytes", lambda: 1_000_000)
+    record = batch.process_file(take, tmp_path / "out.bvh", batch.Options())
+    assert record["status"] == "failed" and "MemoryError" in record["error"]
+    assert "would need about 4 MB to clean and 1 MB are free" in record["error"]
+    assert not (tmp_path / "out.bvh").exists()
+    monkeypatch.setattr(batch, "_available_memory_bytes", lambda: 8_000_000)
+    assert batch.process_file(take, tmp_path / "out.bvh", batch.Options())["status"] == "ok"
+    assert Path(tmp_path / "out.bvh").is_file()
