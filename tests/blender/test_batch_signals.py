@@ -121,3 +121,36 @@ def test_a_100000_frame_take_interrupted_while_written_leaves_nothing_and_after_
     proc, _ = _start([long_take], out, tmp_path, "--quiet")  # no --skip-existing: a plain rerun cleans up too
     assert proc.wait(timeout=600) == 0
     assert _outputs(out) == {"long_100000.bvh"} and not _temporary(out)
+
+
+def test_after_sigkill_of_the_run_its_workers_stop_quietly_and_the_rerun_finishes(twenty_takes, tmp_path):
+    out = tmp_path / "out"
+    proc, marker = _start([twenty_takes], out, tmp_path, "--jobs", "2")
+    _wait_until(lambda: len(_outputs(out)) >= 2, 120, "two outputs")
+    os.kill(proc.pid, signal.SIGKILL)  # the run cannot stop its workers: they must notice and stop
+    proc.wait(timeout=10)
+    _wait_until(lambda: not _processes_of(marker), 5, "the orphaned workers to stop")
+    written = _outputs(out)
+    time.sleep(1.5)
+    assert _outputs(out) == written  # no orphan finished a file after the run was gone
+    log = (tmp_path / f"stderr-{marker}.txt").read_text()
+    assert "Traceback" not in log and "BrokenPipeError" not in log, log[-2000:]
+    proc, _ = _start([twenty_takes], out, tmp_path, "--skip-existing", "--quiet")
+    assert proc.wait(timeout=300) == 0
+    assert len(_outputs(out)) == 20 and not _temporary(out)  # what the killed run left is cleaned up
+
+
+def test_a_second_ctrl_c_ends_the_run_at_once(twenty_takes, tmp_path):
+    out = tmp_path / "out"
+    proc, marker = _start([twenty_takes], out, tmp_path, "--jobs", "2")
+    _wait_until(lambda: len(_processes_of(marker)) == 2 and _outputs(out), 120, "a worker at work")
+    workers = [pid for pid in _processes_of(marker) if pid != proc.pid]
+    for pid in workers:
+        os.kill(pid, signal.SIGSTOP)  # a worker that cannot answer: the first Ctrl-C would wait for it
+    started = time.monotonic()
+    os.kill(proc.pid, signal.SIGINT)
+    time.sleep(0.3)
+    os.kill(proc.pid, signal.SIGINT)
+    assert proc.wait(timeout=10) == 130
+    assert time.monotonic() - started < 2.0  # not the 3 s the first one would give the workers
+    _wait_until(lambda: not _processes_of(marker), 5, "the stopped workers to be killed")
