@@ -71,6 +71,13 @@ def _model_from_the_shipped_one(tmp_path, name: str, tail) -> str:
     return str(path)
 
 
+def _nan_output(helper, raw, out):  # every output value times NaN
+    return [
+        helper.make_node("Constant", [], ["nan"], value_float=float("nan")),
+        helper.make_node("Mul", [raw, "nan"], [out]),
+    ]
+
+
 def test_a_model_with_the_wrong_output_shape_or_nan_output_is_refused_on_load(tmp_path):
     def wrong_shape(helper, raw, out):  # keeps 10 of the 66 coordinates
         return [
@@ -80,14 +87,18 @@ def test_a_model_with_the_wrong_output_shape_or_nan_output_is_refused_on_load(tm
             helper.make_node("Slice", [raw, "starts", "ends", "axes"], [out]),
         ]
 
-    def nan_output(helper, raw, out):
-        return [
-            helper.make_node("Constant", [], ["nan"], value_float=float("nan")),
-            helper.make_node("Mul", [raw, "nan"], [out]),
-        ]
-
     with pytest.raises(ModelError, match=r"gave output of shape \(1, 120, 10\), not \(1, 120, 66\)"):
         load_model(_model_from_the_shipped_one(tmp_path, "shape", wrong_shape))
     with pytest.raises(ModelError, match="gave NaN or infinite output in 1 of 1 windows"):
-        load_model(_model_from_the_shipped_one(tmp_path, "nan", nan_output))
+        load_model(_model_from_the_shipped_one(tmp_path, "nan", _nan_output))
     assert load_model("eld").run_windows(np.zeros((3, 120, 88), np.float32)).shape == (3, 120, 66)
+
+
+def test_the_batch_refuses_a_nan_model_as_bad_usage_before_any_file(tmp_path, cmu_dir, capsys):
+    from eld_blender.batch import main
+
+    model = _model_from_the_shipped_one(tmp_path, "nan", _nan_output)
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(cmu_dir / "02_01.bvh"), "-o", str(tmp_path / "out"), "--model", model])
+    assert exit_info.value.code == 2 and "gave NaN or infinite output" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
