@@ -24,6 +24,8 @@ FRAME_TIME_RANGE_S = (1e-4, 10.0)
 #: Values beyond this many times the rig's size (positions) or this many degrees (rotations) are refused:
 #: no take moves that far, and past it float precision is gone from the maths.
 ABSURD_FACTOR = 1e6
+#: An OFFSET longer than this (in the file's units: 10,000 km in cm) is no bone
+ABSURD_OFFSET = 1e9
 
 
 def _shown(token: str, most: int = 40) -> str:
@@ -105,6 +107,8 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
                 vec = [float(v) for v in tokens[i + 1 : i + 4]]
                 if len(vec) != 3:
                     raise BVHError(f"{where}: an OFFSET with {len(vec)} values, not 3")
+                if not all(abs(v) <= ABSURD_OFFSET for v in vec):  # NaN fails this too
+                    raise BVHError(f"{where}: an OFFSET of {_shown(' '.join(tokens[i + 1 : i + 4]))} is no bone")
                 if pending_end:
                     end_sites[[s for s in stack if s >= 0][-1]] = vec
                 elif not names or len(names) - 1 in offsets:

@@ -116,3 +116,15 @@ def _write(tmp_path, text: str):
     path = tmp_path / "take.bvh"
     path.write_text(text)
     return path
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "1e300"])
+def test_an_offset_that_is_no_bone_is_refused(tmp_path, value):
+    with gzip.open(BUNDLED / "09_06.bvh.gz", "rt") as handle:
+        text = handle.read()
+    end_site = text.index("End Site")
+    at = text.index("OFFSET", end_site)
+    line = text[at : text.index("\n", at)]
+    for broken in (text.replace(line, f"OFFSET 0 {value} 0", 1), text.replace("OFFSET", f"OFFSET {value}", 1)):
+        with pytest.raises(BVHError, match="is no bone|malformed"):
+            read_bvh(_write(tmp_path, broken))
