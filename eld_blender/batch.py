@@ -292,7 +292,7 @@ def _plot(target: Path, original_positions, cleaned_positions) -> None:
     before_after_png(before, after, target.with_suffix(target.suffix + ".png"))
 
 
-#: Peak memory of a BVH file's cleanup per byte of the file, measured (0.94 GB for a 128 MB file), with a margin
+#: Peak memory of a BVH file's cleanup per byte of the file (benchmarks/batch_memory.py), with a margin
 BVH_MEMORY_PER_BYTE = 9
 
 
@@ -674,6 +674,21 @@ def _run_workers(
                     _drain(key.fd, key.data, finished)
 
 
+def _records_in(lines: list[bytes]) -> list[dict]:
+    """The records among a worker's output lines (Blender's own messages go to stdout too, and may
+    leave a line unfinished before a record); a record cut short by a signal is dropped."""
+    records = []
+    for line in lines:
+        text = line.decode(errors="replace")
+        at = text.find(RECORD_PREFIX)
+        if at >= 0:
+            try:
+                records.append(json.loads(text[at + len(RECORD_PREFIX) :]))
+            except json.JSONDecodeError:
+                pass
+    return records
+
+
 def _drain(fd: int, state: dict, finished) -> None:
     """Read what an ended worker left in its pipe, and take the records in it."""
     data = state["buffer"]
@@ -682,14 +697,8 @@ def _drain(fd: int, state: dict, finished) -> None:
             data += chunk
     except OSError:
         pass
-    for line in data.split(b"\n"):
-        text = line.decode(errors="replace")
-        at = text.find(RECORD_PREFIX)
-        if at >= 0:
-            try:
-                finished(state, json.loads(text[at + len(RECORD_PREFIX) :]))
-            except json.JSONDecodeError:  # a line cut short by the signal
-                pass
+    for record in _records_in(data.split(b"\n")):
+        finished(state, record)
 
 
 def _stop_children(grace_s: float = 3.0) -> None:
@@ -724,12 +733,9 @@ def _serve(selector, wake_read, wake_write, lock, pending, tasks, start, feed, f
             if chunk:
                 state["buffer"] += chunk
                 *lines, state["buffer"] = state["buffer"].split(b"\n")
-                for line in lines:  # Blender's own messages go to stdout too: only record lines count
-                    text = line.decode(errors="replace")
-                    at = text.find(RECORD_PREFIX)  # Blender may have left a line unfinished before it
-                    if at >= 0:
-                        finished(state, json.loads(text[at + len(RECORD_PREFIX) :]))
-                        feed(state)
+                for record in _records_in(lines):
+                    finished(state, record)
+                    feed(state)
                 continue
             selector.unregister(key.fd)  # the worker ended
             code = state["proc"].wait()
