@@ -19,6 +19,8 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
+from .core.blocks import frame_blocks, map_blocks
+from .core.detect import jitter_cm, jitter_gate
 from .core.geometry import project_bone_lengths
 from .core.jointset import MODEL_JOINTS
 from .core.normalize import body_scale
@@ -65,22 +67,50 @@ class Denoiser:
             return 1.0
         return body_scale(np.asarray(rest_lengths_cm), np.asarray(self.settings.reference_bone_lengths_cm))
 
+    def jitter_share(
+        self,
+        joint_positions: npt.NDArray,  # (frames, 22, 3) cm, Y up, NaN where missing
+        missing_mask: npt.NDArray[np.bool_],
+        rest_lengths_cm: npt.NDArray | None = None,
+        fps: float | None = None,
+    ) -> tuple[float, float]:
+        """(share of the model's correction the take should get, its estimated jitter in cm of the
+        reference body): 0 leaves a take with nothing to remove as it is (see core.detect.jitter_gate)."""
+        seen = np.where(np.asarray(missing_mask, dtype=bool)[..., None], np.nan, joint_positions)
+        per_joint = jitter_cm(seen, 1.0 / self.body_scale(rest_lengths_cm))
+        level = float(np.nanmedian(per_joint)) if np.isfinite(per_joint).any() else float("nan")
+        return jitter_gate(per_joint, self.settings.fps if fps is None else fps), level
+
     def denoise(
         self,
         joint_positions: npt.NDArray,  # (frames, 22, 3) cm, Y up, NaN where missing
         missing_mask: npt.NDArray[np.bool_],
         rest_lengths_cm: npt.NDArray | None = None,  # (22,) the rig's rest bone lengths
         enforce_bone_lengths: bool = True,
+        fps: float | None = None,  # the take's rate (None: the model's own)
+        share: float = 1.0,  # how much of the model's correction the seen joints take (jitter_share)
     ) -> npt.NDArray[np.float64]:
-        """Cleaned positions: windowed inference, then (optionally) rest bone lengths enforced, the
-        missing joints (the model's guesses) taking the corrections from the seen ones."""
+        """Cleaned positions: windowed inference, the seen joints moved ``share`` of the way to the
+        model's result, then (optionally) rest bone lengths enforced, the missing joints (the
+        model's guesses) taking the corrections from the seen ones."""
         scale = self.body_scale(rest_lengths_cm)
+        positions = np.asarray(joint_positions, dtype=np.float64)
+        guessed = np.asarray(missing_mask, dtype=bool) | ~np.all(np.isfinite(positions), axis=-1)
+        if share <= 0.0 and not guessed.any():
+            return positions.copy()  # nothing to fill and nothing to remove: no model run
         cleaned = denoise_positions(
-            joint_positions, missing_mask, self.run_windows, self.settings, scale, threads=self.threads
+            positions, missing_mask, self.run_windows, self.settings, scale, threads=self.threads, fps=fps
         )
+        if share < 1.0:
+            cleaned = np.where(guessed[..., None], cleaned, positions + share * (cleaned - positions))
         if enforce_bone_lengths and rest_lengths_cm is not None:
-            guessed = np.asarray(missing_mask, dtype=bool) | ~np.all(np.isfinite(joint_positions), axis=-1)
-            cleaned = project_bone_lengths(cleaned, np.asarray(rest_lengths_cm), free=guessed)
+            rest, projected = np.asarray(rest_lengths_cm), np.empty_like(cleaned)
+
+            def project(block: slice) -> None:  # frames are independent: blocks side by side
+                projected[block] = project_bone_lengths(cleaned[block], rest, free=guessed[block])
+
+            map_blocks(project, frame_blocks(len(cleaned), self.threads), self.threads)
+            cleaned = projected
         return cleaned
 
 
@@ -120,7 +150,9 @@ def _load(path: str, mtime: float, threads: int) -> Denoiser:
     inputs = session.get_inputs()
     if [i.name for i in inputs] != [INPUT_NAME] or inputs[0].shape[1:] != [
         settings.window,
-        3 * len(settings.joint_names) + (len(settings.joint_names) if settings.mask_input else 0),
+        3 * len(settings.joint_names)
+        + (len(settings.joint_names) if settings.mask_input else 0)
+        + (1 if settings.rate_input else 0),
     ]:
         raise ModelError(f"{os.path.basename(path)} has unexpected inputs {[(i.name, i.shape) for i in inputs]}")
     denoiser = Denoiser(path, meta.get("eld.name", "?"), meta.get("eld.version", "?"), settings, meta, session, threads)

@@ -22,10 +22,11 @@ import numpy as np
 import numpy.typing as npt
 
 from .blocks import frame_blocks, map_blocks
-from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes
+from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes, jitter_cm
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
 from .normalize import bone_lengths, rest_bone_lengths
+from .rates import FrameRateError, check_fps
 from .rotations import lengths
 from .skeleton import Skeleton, forward_kinematics, tail_positions
 
@@ -132,15 +133,17 @@ def clean_take(
     rotations: npt.NDArray,  # (frames, bones, 3, 3) local rotations, finite
     translations: npt.NDArray,  # (frames, bones, 3) local translations, finite
     joint_map: ResolvedJointMap,
-    denoiser,  # has .denoise(positions, missing, rest_lengths, enforce_bone_lengths) and .body_scale(lengths)
+    denoiser,  # an inference.Denoiser: .denoise, .jitter_share and .body_scale
     options: CleanupOptions | None = None,
     root_matrix: npt.NDArray | None = None,  # (4, 4) the armature object's world matrix
     missing_keys: npt.NDArray[np.bool_] | None = None,  # (frames, 22) joints whose keys were missing or NaN
     progress: Callable[[str], None] | None = None,
     first_frame: int = 0,  # the scene frame of row 0, for messages
     free_joints: set[int] | None = None,  # skeleton joints the cleanup may change (None: every mapped one)
+    fps: float = 120.0,  # the take's frame rate
 ) -> CleanupResult:
-    """Denoise one take: positions -> missing detection -> model -> strength -> bone lengths -> solve."""
+    """Denoise one take: positions -> missing detection -> jitter estimate -> model -> strength ->
+    bone lengths -> solve. A take with no jitter to remove keeps its motion (see detect.jitter_gate)."""
     timings: dict[str, float] = {}
     clock = time.perf_counter()
 
@@ -156,6 +159,10 @@ def clean_take(
     n_frames = rotations.shape[0]
     if not 0.0 <= options.strength <= 1.0:
         raise CleanupError(f"strength must be between 0 and 1, not {options.strength}")
+    try:
+        fps = check_fps(fps)
+    except FrameRateError as exc:
+        raise CleanupError(str(exc)) from None
     if n_frames < MIN_FRAMES:
         raise CleanupError(f"the take has {n_frames} frames, fewer than {MIN_FRAMES}: nothing to clean")
     if joint_map.mapped.sum() < 2 or not joint_map.mapped[0]:
@@ -189,7 +196,10 @@ def clean_take(
         raise CleanupError("the hips have no usable keys in this range")
     stage("detect")
 
-    cleaned = denoiser.denoise(positions, missing, rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths)
+    share, jitter = denoiser.jitter_share(positions, missing, rest_lengths, fps)
+    cleaned = denoiser.denoise(
+        positions, missing, rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths, fps=fps, share=share
+    )
     stage("infer")
     if options.strength < 1.0:
         known = ~missing[..., None] & np.isfinite(positions)
@@ -222,6 +232,9 @@ def clean_take(
     change = np.where(np.isfinite(change), change, 0.0)
     summary = {
         "frames": int(n_frames),
+        "fps": float(fps),
+        "jitter_cm": jitter if np.isfinite(jitter) else None,  # the median joint's, before
+        "jitter_share": share,  # how much of the model's correction the seen joints took
         "joints_mapped": int(joint_map.mapped.sum()),
         "joints_missing": list(joint_map.missing),
         "gaps_filled": int((missing_keys & joint_map.mapped[None]).sum()),
@@ -254,20 +267,6 @@ def detect_faults(
         checks.append(lambda: bone_length_violations(positions, rest_lengths))
     found = map_blocks(lambda check: check() & ~missing, checks, threads)
     return found[0], (found[1] if check_bone_lengths else np.zeros_like(found[0]))
-
-
-def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDArray[np.float64]:
-    """(joints,) estimated jitter per joint, cm: white noise of sigma per coordinate gives second
-    differences of variance 6 sigma^2 each, while motion at mocap rates barely contributes (10 m/s^2
-    at 120 fps is 0.07 cm per frame^2). The median keeps spikes and fast moves out of it."""
-    second = joint_positions[2:] - 2 * joint_positions[1:-1] + joint_positions[:-2]
-    squared = np.sum(second**2, axis=-1)  # (frames - 2, joints)
-    out = np.full(joint_positions.shape[1], np.nan)
-    for j in range(joint_positions.shape[1]):
-        values = squared[np.isfinite(squared[:, j]), j]
-        if len(values):  # the median of a chi-square with 3 degrees of freedom is 2.366 x its mean / 3
-            out[j] = np.sqrt(np.median(values) / (18.0 * 2.366 / 3.0)) * cm_per_unit
-    return out
 
 
 def analyse_take(

@@ -1,10 +1,13 @@
-"""Finding what the model should treat as missing (pure numpy): spikes and bone-length violations.
+"""Finding what the model should treat as missing (pure numpy): spikes and bone-length violations;
+and how much jitter a take has, which decides how much of the model's result it takes.
 
 Missing keys and NaN keys are found where the keys are read (they are facts of the F-curves);
-these two are facts of the joint positions, vectorised over frames.
+these are facts of the joint positions, vectorised over frames.
 """
 
 from __future__ import annotations
+
+from math import comb
 
 import numpy as np
 import numpy.typing as npt
@@ -20,6 +23,14 @@ SPIKE_THRESHOLD = 15.0
 SPIKE_MIN_JUMP_CM = 3.0
 #: A bone this much longer or shorter than at rest (fraction) marks its child joint as missing.
 BONE_LENGTH_TOLERANCE = 0.1
+#: The jitter estimate's difference order: high enough that motion at 24 fps barely shows in it.
+JITTER_DIFFERENCE_ORDER = 8
+#: Below this much estimated jitter (cm, the take's median joint) the take is left as it is, above
+#: it plus JITTER_GATE_WIDTH_CM the model's result is taken whole, in between a share of it. It
+#: rises below 30 fps, where motion itself shows in the estimate (chosen on the training and
+#: validation takes: docs/RESULTS.md, "Do no harm").
+JITTER_GATE_CM = 0.18
+JITTER_GATE_WIDTH_CM = 0.1
 
 
 def detect_spikes(
@@ -61,6 +72,36 @@ def detect_spikes(
         echo &= (dot < 0) & (lengths(neighbour) > middle / 3)
     spikes[2:-2] = np.nan_to_num(standing_out & far & echo).astype(bool)
     return spikes
+
+
+def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDArray[np.float64]:
+    """(joints,) estimated jitter per joint, cm per coordinate, NaN where too little is seen.
+
+    White noise of sigma per coordinate gives k-th differences of variance C(2k, k) sigma^2, while
+    smooth motion shrinks with each difference; the median over frames keeps spikes and bursts of
+    fast motion out of it (the median of a chi-square with 3 degrees of freedom is 2.366)."""
+    k = JITTER_DIFFERENCE_ORDER
+    differences = np.diff(np.asarray(joint_positions, dtype=np.float64), n=k, axis=0)
+    squared = np.sum(differences**2, axis=-1)  # (frames - k, joints), NaN next to missing frames
+    seen = np.isfinite(squared)
+    middle = np.full(squared.shape[1], np.nan)
+    full = seen.all(axis=0)
+    if len(squared) and full.any():  # joints seen throughout: one median over them all
+        middle[full] = np.median(squared[:, full], axis=0)
+    for j in np.flatnonzero(~full & seen.any(axis=0)):  # loops over joints with missing frames
+        middle[j] = np.median(squared[seen[:, j], j])
+    return np.sqrt(middle / (comb(2 * k, k) * 2.366)) * cm_per_unit
+
+
+def jitter_gate(jitter_per_joint_cm: npt.NDArray, fps: float) -> float:
+    """The share of the model's correction a take gets, 0 to 1, from its estimated jitter: 0 for a
+    take with nothing to remove, 1 for a noisy one (1 where the jitter cannot be estimated)."""
+    seen = np.asarray(jitter_per_joint_cm, dtype=np.float64)
+    seen = seen[np.isfinite(seen)]
+    if not len(seen):
+        return 1.0
+    low = JITTER_GATE_CM * max(1.0, (30.0 / fps) ** 3)
+    return float(np.clip((np.median(seen) - low) / JITTER_GATE_WIDTH_CM, 0.0, 1.0))
 
 
 def bone_length_violations(

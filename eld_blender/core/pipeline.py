@@ -10,7 +10,8 @@ For each window of ``window`` frames (hop ``hop``):
 2. coordinates become root-relative and size-normalised (:class:`~.normalize.ModelSpace`);
 3. with ``heading`` on, each window is turned about the vertical so that the hips face +Z on
    average over it, and turned back after the model;
-4. with ``mask_input`` on, one 0/1 channel per joint says which joints were missing;
+4. with ``mask_input`` on, one 0/1 channel per joint says which joints were missing; with
+   ``rate_input`` on, one more channel holds the take's frame rate (:func:`~.rates.rate_channel`);
 5. the model maps each window to root-relative coordinates; windows are cross-faded back.
 
 With ``root_track`` off, the root's own trajectory is carried through from the (filled) input. With
@@ -29,11 +30,21 @@ import numpy.typing as npt
 from .blocks import frame_blocks, map_blocks
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from .normalize import DEFAULT_COORDINATE_SCALE_CM, ModelSpace
+from .rates import rate_channel, sample_at
 from .windowing import blend_windows, split_windows
 
 LEFT_HIP = MODEL_JOINTS.index("lThigh")
 RIGHT_HIP = MODEL_JOINTS.index("rThigh")
 FILL_MODES = ("zero", "interpolate", "chain")
+#: A model told the rate cleans a take below this rate at twice its rate, in between frames put in
+#: by Catmull-Rom, and hands back its own frames: on the validation takes at 24 and 30 fps this was
+#: better in every cell than the take's own rate, for twice the inference (docs/RESULTS.md).
+UPSAMPLE_BELOW_FPS = 50.0
+UPSAMPLE_FACTOR = 2
+#: ... a long one in blocks of this many of its frames, each with this many more either side for
+#: context (over a window at the doubled rate): its doubled frames and windows are held a block at a time.
+UPSAMPLE_BLOCK_FRAMES = 20_000
+UPSAMPLE_MARGIN_FRAMES = 64
 
 
 @dataclass(frozen=True)
@@ -42,12 +53,13 @@ class PipelineSettings:
 
     window: int = 120
     hop: int = 100  # inference windows start every hop frames (see model_export/export.py)
-    fps: float = 120.0
+    fps: float = 120.0  # the model's base rate; with rate_input the take's own rate is an input
     coordinate_scale_cm: float = DEFAULT_COORDINATE_SCALE_CM
     fill: str = "zero"
     mask_input: bool = False
     heading: bool = False
     root_track: bool = False
+    rate_input: bool = False
     joint_names: tuple[str, ...] = MODEL_JOINTS
     parents: tuple[int, ...] = tuple(int(p) for p in MODEL_PARENTS)
     reference_bone_lengths_cm: tuple[float, ...] = field(default=())
@@ -123,6 +135,7 @@ def window_inputs(
     missing_mask: npt.NDArray[np.bool_],  # (frames, joints)
     settings: PipelineSettings,
     body_scale: float = 1.0,
+    fps: float | None = None,  # the take's rate (None: the model's own)
 ) -> tuple[npt.NDArray[np.float32], WindowFrames]:
     """Model inputs (windows, window, channels) float32, and the frames to undo them with."""
     missing = missing_mask | ~np.all(np.isfinite(joint_positions), axis=-1)
@@ -143,13 +156,18 @@ def window_inputs(
     else:
         turns = np.broadcast_to(np.eye(3), (len(windows), 3, 3)).copy()
     n_windows, n_values = len(windows), windows.shape[2] * 3
-    n_channels = n_values + (missing.shape[1] if settings.mask_input else 0)
+    n_mask = missing.shape[1] if settings.mask_input else 0
+    n_channels = n_values + n_mask + (1 if settings.rate_input else 0)
     inputs = np.empty((n_windows, settings.window, n_channels), dtype=np.float32)  # written once, in place
     inputs[..., :n_values] = windows.reshape(n_windows, settings.window, n_values)
     values_part = inputs[..., :n_values]
     np.copyto(values_part, 0.0, where=~np.isfinite(values_part))  # "zero" fill: the paper's M ⊙ X
     if settings.mask_input:
-        inputs[..., n_values:] = split_windows(missing.astype(np.float32), settings.window, settings.hop)
+        inputs[..., n_values : n_values + n_mask] = split_windows(
+            missing.astype(np.float32), settings.window, settings.hop
+        )
+    if settings.rate_input:
+        inputs[..., -1] = rate_channel(settings.fps if fps is None else fps, settings.fps)
     return inputs, WindowFrames(root, turns, centres)
 
 
@@ -183,12 +201,47 @@ def denoise_positions(
     body_scale: float = 1.0,
     batch_windows: int = 32,
     threads: int = 1,
+    fps: float | None = None,  # the take's rate (None: the model's own)
 ) -> npt.NDArray[np.float64]:
     """The whole pipeline: ``run_model`` maps (batch, window, channels) float32 to (batch, window, 3J).
     Batches of at most ``batch_windows`` windows go to ``run_model`` from up to ``threads`` threads
     at once (0: one per core)."""
-    inputs, frames = window_inputs(joint_positions, missing_mask, settings, body_scale)
+    fps = settings.fps if fps is None else float(fps)
+    n_frames = len(joint_positions)
+    if settings.rate_input and fps < UPSAMPLE_BELOW_FPS and n_frames > 1:
+        out = np.empty((n_frames, *np.shape(joint_positions)[1:]))
+        for start in range(0, n_frames, UPSAMPLE_BLOCK_FRAMES):  # loops over blocks of a long take
+            stop = min(n_frames, start + UPSAMPLE_BLOCK_FRAMES)
+            first, last = max(0, start - UPSAMPLE_MARGIN_FRAMES), min(n_frames, stop + UPSAMPLE_MARGIN_FRAMES)
+            up, up_missing = upsample(joint_positions[first:last], missing_mask[first:last], UPSAMPLE_FACTOR)
+            cleaned = _denoise_windows(
+                up, up_missing, run_model, settings, body_scale, batch_windows, threads, fps * UPSAMPLE_FACTOR
+            )
+            out[start:stop] = cleaned[::UPSAMPLE_FACTOR][start - first : stop - first]
+        return out
+    return _denoise_windows(joint_positions, missing_mask, run_model, settings, body_scale, batch_windows, threads, fps)
+
+
+def _denoise_windows(joint_positions, missing_mask, run_model, settings, body_scale, batch_windows, threads, fps):
+    inputs, frames = window_inputs(joint_positions, missing_mask, settings, body_scale, fps)
     # Each run holds only its own batch's activations: one per core, however many cores.
     batches = frame_blocks(len(inputs), threads, most=batch_windows, fewest=1, limit=0)
     outputs = np.concatenate(map_blocks(lambda batch: np.asarray(run_model(inputs[batch])), batches, threads, limit=0))
     return window_outputs_to_positions(outputs, frames, settings, body_scale)
+
+
+def upsample(
+    joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool_], factor: int
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """The take at ``factor`` times its rate, (1 + (frames - 1) * factor, joints, 3): its own frames
+    every ``factor``-th, those between by Catmull-Rom over the gap-filled take; a frame between two
+    is missing where either of them is (NaN)."""
+    missing = missing_mask | ~np.all(np.isfinite(joint_positions), axis=-1)
+    filled = fill_missing(joint_positions, missing, "interpolate")
+    filled = np.where(np.isfinite(filled), filled, 0.0)  # a joint never seen: missing throughout
+    t = np.arange((len(filled) - 1) * factor + 1) / factor
+    below = np.floor(t).astype(int)
+    lost = missing[below] | missing[np.minimum(np.ceil(t).astype(int), len(missing) - 1)]
+    up = sample_at(filled, t)
+    up[lost] = np.nan
+    return up, lost

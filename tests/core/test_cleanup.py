@@ -32,8 +32,11 @@ def noisy_take(cmu_dir):
 class IdentityModel:
     """A stand-in that returns its input: the cleanup must then change nothing."""
 
-    def denoise(self, positions, missing, rest_lengths, enforce_bone_lengths=True):
+    def denoise(self, positions, missing, rest_lengths, enforce_bone_lengths=True, fps=None, share=1.0):
         return np.array(positions, dtype=float)
+
+    def jitter_share(self, positions, missing, rest_lengths, fps):
+        return 1.0, 1.0
 
     def body_scale(self, rest_lengths):
         return 1.0
@@ -82,3 +85,56 @@ def test_missing_keys_without_fill_gaps_are_refused(noisy_take):
         clean_take(
             skeleton, rot, trans, resolved, IdentityModel(), CleanupOptions(fill_gaps=False), missing_keys=missing
         )
+
+
+DO_NO_HARM_TAKES = ["02_01.bvh", "02_05.bvh.gz", "05_06.bvh.gz", "02_10.bvh.gz"]  # walk, boxing, dance, everyday
+
+
+@pytest.mark.parametrize("fps", [24, 30, 60, 120])
+def test_a_clean_take_keeps_its_motion_and_a_cleaned_take_is_not_cleaned_again(cmu_dir, fps):
+    """Do no harm, on the test subjects' real takes at each rate: outside their capture glitches
+    (found at 120 fps) and the few frames where it repairs a fault it found (a pop the capture left),
+    a clean take changes by at most 0.05 cm RMS; the cleaned result of a jittered one cleaned a second
+    time changes by at most 0.05 cm at 60 fps and up, and below 60 fps (where the target is not met:
+    docs/RESULTS.md, "Do no harm": a fast dance at 30 fps moves by half as much again) by less than
+    the first cleanup changed it."""
+    from model_export.evaluate import glitches_at_rate
+
+    model = load_model("eld")
+    step = 120 // fps
+    for name in DO_NO_HARM_TAKES:
+        clean = read_bvh(cmu_dir / name).frames(CMU_LEAD_IN_FRAMES)
+        clean = clean.frames(0, 1200 * step)  # at most 10 s
+        motion = type(clean)(clean.skeleton, clean.channels[::step].copy(), clean.frame_time_s * step, clean.source)
+        translations, rotations = local_transforms(motion)
+        resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+        kept = clean_take(motion.skeleton, rotations, translations, resolved, model, fps=motion.fps)
+        truth_120 = model_joint_positions(clean.skeleton, *local_transforms(clean)[::-1], resolved)
+        glitches = glitches_at_rate(truth_120, float(fps))  # speeds: any axes will do
+        repaired = kept.missing.any(axis=1) & ~glitches
+        scored = ~glitches & ~repaired
+        change = rmse_cm(kept.cleaned_positions[scored], kept.original_positions[scored])
+        assert change <= 0.05 and kept.summary["jitter_share"] < 0.25, (name, change, kept.summary["jitter_cm"])
+        if not glitches.any():  # next to a dance's solver spins, spikes are found in the spin's run-up too
+            assert repaired.sum() <= 0.01 * len(repaired), (name, int(repaired.sum()))
+
+        truth = kept.original_positions
+        noisy_rot, noisy_trans = solve_pose(
+            motion.skeleton, rotations, translations, add_jitter_cm(truth, 1.0, np.random.default_rng(1)), resolved
+        )
+        once = clean_take(motion.skeleton, noisy_rot, noisy_trans, resolved, model, fps=motion.fps)
+        assert once.summary["jitter_share"] == 1.0
+        assert rmse_cm(once.cleaned_positions[scored], truth[scored]) < rmse_cm(
+            once.original_positions[scored], truth[scored]
+        )
+        again = clean_take(motion.skeleton, once.rotations, once.translations, resolved, model, fps=motion.fps)
+        second = rmse_cm(again.cleaned_positions[scored], once.cleaned_positions[scored])
+        first = rmse_cm(once.cleaned_positions[scored], once.original_positions[scored])
+        assert second <= (0.05 if fps >= 60 else 0.75 * first), (name, second, first, again.summary["jitter_cm"])
+
+
+@pytest.mark.parametrize("fps", [12.0, 250.0])
+def test_a_rate_outside_the_range_is_refused(noisy_take, fps):
+    skeleton, rot, trans, resolved, _ = noisy_take
+    with pytest.raises(CleanupError, match="supports 23.976 to 240 fps"):
+        clean_take(skeleton, rot, trans, resolved, IdentityModel(), fps=fps)

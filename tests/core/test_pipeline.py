@@ -34,6 +34,50 @@ def test_identity_model_returns_the_take(dance, heading, root_track, n_frames):
     np.testing.assert_allclose(out, take, atol=1e-4)  # float32 model space
 
 
+@pytest.mark.parametrize("fps", [24.0, 30.0, 49.0])
+def test_below_50_fps_the_take_is_cleaned_at_twice_its_rate_and_its_own_frames_come_back(dance, fps):
+    """An identity model sees the take at twice its rate (its frames every other one, the model told
+    the doubled rate) and the take comes back exactly; a missing joint is missing between its frames too."""
+    from eld_blender.core.pipeline import upsample
+
+    take = dance[:200]
+    seen = []
+
+    def identity_noting_rate(windows):
+        seen.append(float(windows[0, 0, -1]))
+        return windows[..., :66]
+
+    settings = PipelineSettings(heading=True, mask_input=True, root_track=True, rate_input=True)
+    out = denoise_positions(take, np.zeros(take.shape[:2], bool), identity_noting_rate, settings, fps=fps)
+    np.testing.assert_allclose(out, take, atol=1e-4)
+    assert seen and all(v == pytest.approx(np.log2(120.0 / (2 * fps))) for v in seen)
+    mask = np.zeros(take.shape[:2], bool)
+    mask[10:13, 5] = True
+    up, lost = upsample(take, mask, 2)
+    assert len(up) == 2 * len(take) - 1 and np.flatnonzero(lost[:, 5]).tolist() == list(range(19, 26))
+    assert np.isnan(up[lost]).all() and np.isfinite(up[~lost]).all()
+    np.testing.assert_array_equal(up[::2][~mask], take[~mask])
+
+
+def test_a_long_take_below_50_fps_is_cleaned_in_blocks_that_agree_with_the_whole(dance, monkeypatch):
+    """Blocks of frames with context either side bound the memory of the doubled take; their seams
+    are where a window's context is still whole, so the result is the one of the take in one piece."""
+    from eld_blender.core import pipeline
+
+    take = np.concatenate([dance, dance[::-1], dance])[:2000]
+    settings = PipelineSettings(heading=True, mask_input=True, root_track=True, rate_input=True)
+
+    def smoothing(windows):  # a model whose answer depends on each frame's neighbours
+        pose = windows[..., :66]
+        return (pose + np.roll(pose, 1, axis=1) + np.roll(pose, -1, axis=1)) / 3.0
+
+    whole = denoise_positions(take, np.zeros(take.shape[:2], bool), smoothing, settings, fps=30.0)
+    monkeypatch.setattr(pipeline, "UPSAMPLE_BLOCK_FRAMES", 700)
+    blocks = denoise_positions(take, np.zeros(take.shape[:2], bool), smoothing, settings, fps=30.0)
+    assert np.abs(blocks - whole).max() < 0.5  # cm: the seams' windows start elsewhere, nothing else
+    assert np.sqrt(np.mean((blocks - whole) ** 2)) < 0.05
+
+
 def test_root_track_lets_the_model_move_the_root(dance):
     """With root_track, what the model returns in the root's channels is where the root goes."""
     take = dance[:300]
