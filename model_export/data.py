@@ -22,6 +22,7 @@ from eld_blender.core.corruption import (
 from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from eld_blender.core.normalize import ModelSpace, bone_lengths
 from eld_blender.core.pipeline import PipelineSettings, window_inputs
+from eld_blender.core.rates import sample_at
 
 #: Split by CMU subject. Every subject is retargeted onto one body, so the split is by the person
 #: and style of motion. Boxing (02_05) exists only for subject 02 and dancing only for subject 05,
@@ -72,6 +73,9 @@ class Augment:
     # training subjects walk, while running and jumping move three to four times as fast.
     fast: float = 0.0
     fast_share: float = 0.5
+    # Capture rates, log-uniform in [low, high] fps (): each window is the take sampled at that
+    # rate, as a capture at it would be, and the noise is added after, per captured frame.
+    rates: tuple[float, ...] = ()
 
 
 def _rescale_bones(positions: npt.NDArray, factors: npt.NDArray) -> npt.NDArray:
@@ -82,27 +86,32 @@ def _rescale_bones(positions: npt.NDArray, factors: npt.NDArray) -> npt.NDArray:
     return out
 
 
-def sample_window(take: Take, start: int, window: int, aug: Augment, rng: np.random.Generator) -> npt.NDArray:
-    """A clean window (window, 22, 3) starting at ``start``, augmented."""
+def sample_window(
+    take: Take, start: int, window: int, aug: Augment, rng: np.random.Generator, source_fps: float = 120.0
+) -> tuple[npt.NDArray, float]:
+    """A clean window (window, 22, 3) from about ``start``, augmented, and the rate it is captured at.
+
+    The person moves ``speed`` times as fast as in the take, and the window samples that motion at
+    the capture rate: ``source_fps * speed / fps`` source frames a frame. A take too short for the
+    window at that rate is sampled faster (its rate goes up until the window fits)."""
     speed = 1.0 + rng.uniform(-aug.speed, aug.speed) if aug.speed else 1.0
     if aug.fast and rng.random() < aug.fast_share:
         speed = float(np.exp(rng.uniform(0.0, np.log(aug.fast))))
-    length = min(len(take.positions), max(2, int(round(window * speed))))
-    start = min(start, len(take.positions) - length)
-    crop = take.positions[start : start + length]
-    if length != window:  # resample to the window length, linearly
-        t = np.linspace(0, length - 1, window)
-        lo = np.floor(t).astype(int)
-        hi = np.minimum(lo + 1, length - 1)
-        frac = (t - lo)[:, None, None]
-        crop = crop[lo] * (1 - frac) + crop[hi] * frac
+    fps = float(np.exp(rng.uniform(np.log(aug.rates[0]), np.log(aug.rates[1])))) if aug.rates else source_fps
+    last = len(take.positions) - 1
+    step = min(source_fps * speed / fps, last / (window - 1))
+    first = min(float(start), last - (window - 1) * step)
+    if step == 1.0 and first == int(first):
+        crop = take.positions[int(first) : int(first) + window]
+    else:
+        crop = sample_at(take.positions, first + np.arange(window) * step)
     if aug.mirror and rng.random() < 0.5:
         crop = crop[:, MIRROR] * np.array([-1.0, 1.0, 1.0])
     if aug.bone_scale:
         factors = 1.0 + rng.uniform(-aug.bone_scale, aug.bone_scale, size=len(MODEL_JOINTS))
         factors = np.where(MIRROR < np.arange(len(MIRROR)), factors[MIRROR], factors)  # symmetric
         crop = _rescale_bones(crop, factors)
-    return crop
+    return crop, source_fps * speed / step
 
 
 def corrupt(
@@ -138,11 +147,12 @@ def make_example(
     missing: npt.NDArray[np.bool_],
     settings: PipelineSettings,
     reference_lengths: npt.NDArray,
+    fps: float | None = None,  # the window's capture rate (None: the model's own)
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
     """(input (window, channels), target (window, 3J)) for one window, through the add-on's preprocessing.
     The target is the clean pose relative to the clean root, in the same turned, normalised frame."""
     scale = float(np.sum(bone_lengths(clean[:1])[0]) / np.sum(reference_lengths))
-    inputs, frames = window_inputs(noisy, missing, settings, body_scale=scale)
+    inputs, frames = window_inputs(noisy, missing, settings, body_scale=scale, fps=fps)
     space = ModelSpace(body_scale=scale, coordinate_scale_cm=settings.coordinate_scale_cm)
     target, clean_root = space.to_model(clean)
     target = target.reshape(len(clean), -1, 3).astype(np.float64)

@@ -94,7 +94,9 @@ def export(checkpoint_path: str, out_path: str, name: str | None = None) -> floa
     for batch in PARITY_BATCHES:
         x = rng.uniform(-0.8, 0.8, size=(batch, cfg.window, cfg.n_inputs)).astype(np.float32)
         if cfg.mask_input:
-            x[..., 3 * cfg.n_joints :] = rng.random((batch, cfg.window, cfg.n_joints)) < 0.1
+            x[..., 3 * cfg.n_joints : 4 * cfg.n_joints] = rng.random((batch, cfg.window, cfg.n_joints)) < 0.1
+        if cfg.rate_input:  # one rate per window, 24 to 240 fps
+            x[..., -1] = rng.uniform(-1.0, np.log2(5.0), size=(batch, 1))
         with torch.no_grad():
             expected = model(torch.from_numpy(x)).numpy()
         got = session.run([OUTPUT_NAME], {INPUT_NAME: x})[0]

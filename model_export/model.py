@@ -49,6 +49,7 @@ class ELDConfig:
     dropout: float = 0.5  # paper: 0.5
     bidirectional: bool = False  # paper: causal recurrent layers
     mask_input: bool = False  # add one 0/1 "missing" channel per joint to the input
+    rate_input: bool = False  # add one channel with the take's frame rate (eld_blender.core.rates.rate_channel)
     residual: bool = False  # predict a correction added to the (gap-filled) input, not the pose; no tanh
     # Adaptive smoothing (ours): the gap-filled input is smoothed by fixed Gaussian kernels of these
     # widths (frames); the decoder mixes them per frame and joint (softmax weights) and adds a
@@ -88,7 +89,7 @@ class ELDConfig:
 
     @property
     def n_inputs(self) -> int:
-        return 3 * self.n_joints + (self.n_joints if self.mask_input else 0)
+        return 3 * self.n_joints + (self.n_joints if self.mask_input else 0) + (1 if self.rate_input else 0)
 
     @property
     def n_outputs(self) -> int:
@@ -111,6 +112,7 @@ CONFIGS: dict[str, ELDConfig] = {
     "eld": ELDConfig(
         bidirectional=True,
         mask_input=True,
+        rate_input=True,
         residual=True,
         smoothing_scales=(0.5, 1.5, 3.0, 6.0, 12.0),
         linear_scales=(1.5, 3.0, 6.0, 12.0),

@@ -91,8 +91,9 @@ TRAINING = {
         # occlusions on running 0.94 -> 0.52 cm, 60-frame knee gaps on running 2.43 -> 0.88 cm
         fill="chain",
         heading=True,
-        # a quarter of the windows up to 3x faster: better in all 27 validation cells than without
-        augment=Augment(mirror=True, bone_scale=0.1, speed=0.2, fast=3.0, fast_share=0.25),
+        # a quarter of the windows up to 3x faster: better in all 27 validation cells than without;
+        # captured at 22 to 250 fps, the model told the rate (rate_input)
+        augment=Augment(mirror=True, bone_scale=0.1, speed=0.2, fast=3.0, fast_share=0.25, rates=(22.0, 250.0)),
         dropout=0.1,
         epochs=20,
         hop=10,
@@ -146,21 +147,23 @@ def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corrupt
         xs, ys = [], []
         for k, (take_index, start) in enumerate(pairs[i : i + batch_size]):
             local = rng if fixed_corruption_seed is None else np.random.default_rng(fixed_corruption_seed + i + k)
-            clean = sample_window(takes[take_index], start, settings.window, aug, local)
+            clean, fps = sample_window(takes[take_index], start, settings.window, aug, local)
             noisy, missing = corrupt(clean, local, low_jitter)
-            x, y = make_example(clean, noisy, missing, settings, reference)
+            x, y = make_example(clean, noisy, missing, settings, reference, fps)
             xs.append(x)
             ys.append(y)
         yield torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
 
 
-def evaluate_loss(model, takes, settings, reference, hop, parents) -> tuple[float, float]:
-    """Validation loss and position RMSE in cm (reference body), with a fixed corruption seed."""
+def evaluate_loss(model, takes, settings, reference, hop, parents, rates=()) -> tuple[float, float]:
+    """Validation loss and position RMSE in cm (reference body), with a fixed corruption seed (and
+    fixed capture rates drawn from ``rates``)."""
     model.eval()
     total, sq, count, windows = 0.0, 0.0, 0, 0
     rng = np.random.default_rng(1234)
+    aug = Augment(rates=rates)
     with torch.no_grad():
-        for x, y in batches(takes, settings, reference, Augment(), rng, 256, hop, fixed_corruption_seed=99):
+        for x, y in batches(takes, settings, reference, aug, rng, 256, hop, fixed_corruption_seed=99):
             pred = model(x)
             position, bone = loss_terms(pred, y, parents)
             total += float(POSITION_WEIGHT * position + BONE_WEIGHT * bone) * len(x)
@@ -198,6 +201,7 @@ def train(args: argparse.Namespace) -> dict:
         mask_input=cfg.mask_input,
         heading=choices["heading"],
         root_track=choices["root_track"],
+        rate_input=cfg.rate_input,
         reference_bone_lengths_cm=tuple(float(v) for v in reference),
     )
     frames = sum(len(t.positions) for t in train_takes)
@@ -246,7 +250,9 @@ def train(args: argparse.Namespace) -> dict:
                 scheduler.step()
             losses.append(float(loss.detach()))
         seconds = time.time() - start
-        val_loss, val_rmse = evaluate_loss(model, val_takes, settings, reference, 120, parents)
+        val_loss, val_rmse = evaluate_loss(
+            model, val_takes, settings, reference, 120, parents, choices["augment"].rates
+        )
         history.append(
             dict(
                 epoch=epoch, train_loss=float(np.mean(losses)), val_loss=val_loss, val_rmse_cm=val_rmse, seconds=seconds

@@ -40,8 +40,9 @@ def test_export_parity_and_metadata(smoke_checkpoint, tmp_path):
     # the add-on's loader reads it, and the dynamic batch axis takes any batch size
     denoiser = load_model(str(path))
     assert isinstance(denoiser.settings, PipelineSettings) and denoiser.settings.mask_input
+    assert denoiser.settings.rate_input and denoiser.settings.fps == 120.0  # the take's rate is an input
     for batch in (1, 5):
-        out = denoiser.run_windows(np.zeros((batch, 120, 88), np.float32))
+        out = denoiser.run_windows(np.zeros((batch, 120, 89), np.float32))
         assert out.shape == (batch, 120, 66)
 
 
