@@ -95,7 +95,7 @@ def svt_complete(positions: npt.NDArray, tau_fraction: float, iterations: int = 
 #: name -> (function, {parameter: grid}) searched once on the validation subjects
 METHODS: dict[str, tuple[Callable, dict[str, list]]] = {
     "butterworth": (butterworth, {"cutoff_hz": [0.5, 0.75, 1, 1.5, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20]}),
-    "savgol": (savitzky_golay, {"window": [7, 11, 15, 21, 31, 41, 61, 81, 121, 161, 241]}),
+    "savgol": (savitzky_golay, {"window": [5, 7, 11, 15, 21, 31, 41, 61, 81, 121, 161, 241]}),
     "gaussian": (gaussian, {"sigma_frames": [0.5, 1, 1.5, 2, 3, 4, 6, 8, 12, 16, 24, 32]}),
     "pchip": (pchip_fill, {}),
     "spline": (spline_fill, {}),

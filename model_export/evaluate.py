@@ -1,11 +1,15 @@
 """Evaluate the shipped models and the classical baselines on CMU takes, with the paper's protocols.
 
     python -m model_export.evaluate --data ../shared/data/cmu --out out/eval [--model PATH ...] [--quick]
+    python -m model_export.evaluate --fps 25,50     # other rates (tuned first: --tune --fps 25,50)
     python -m model_export.evaluate --tune          # re-tune the baselines on the validation subjects
 
+Every protocol runs at each rate of ``--fps`` (24, 30, 60 and 120 by default; see RATES), and at each
+the add-on's path is also run on the clean takes (do no harm) and on its own cleaned output.
+
 Learned models run through ``eld_blender.inference`` (the add-on's own onnxruntime + core path).
-Baseline settings come from ``baselines.json`` beside this file, tuned once per protocol on the
-validation subjects of the training split, never on the data being evaluated.
+Baseline settings come from ``baselines.json`` beside this file, tuned once per rate and protocol
+on the validation subjects of the training split, never on the data being evaluated.
 
 Writes ``results.json`` (one record per protocol cell x method), ``results.md`` (tables shaped like
 the paper's) and PNG plots (per-frame RMSE as the paper's Fig. 8, a before/after trajectory).
@@ -40,6 +44,7 @@ from eld_blender.core.jointset import (
     skeleton_model_positions,
 )
 from eld_blender.core.normalize import bone_lengths, rest_bone_lengths
+from eld_blender.core.rates import resample
 from eld_blender.core.skeleton import Motion, local_transforms
 from eld_blender.inference import load_model, shipped_model_path
 
@@ -85,6 +90,29 @@ PROTOCOLS = [
     Protocol("occlusion", "occlusion", sigma_cm=0.5),
 ]
 QUICK = ("snr10", "gap60", "jitter1cm")
+#: The rates every protocol runs at (``--fps`` chooses others). CMU captured at 120 fps; a take at a
+#: rate that divides 120 is every k-th frame, as a capture at that rate samples the motion, and at
+#: any other it is resampled (core.rates.resample). The noise is added after, per frame at that rate;
+#: gaps, occlusions and SNR segments keep their lengths in frames.
+RATES = (24.0, 30.0, 60.0, 120.0)
+SOURCE_FPS = 120.0  # the BVH Frame Time 0.00833333 reads 120.00005
+#: The protocols the rigged path (corruption baked into bone rotations) is scored on at every rate.
+RIGGED_PROTOCOLS = ("snr20", "jitter1cm")
+
+
+def rate_key(fps: float) -> str:
+    return f"{fps:g}"
+
+
+def decimation(fps: float) -> int | None:
+    """The k for which every k-th frame of a 120 fps take is a take at ``fps``; None if there is none."""
+    step = SOURCE_FPS / fps
+    return int(round(step)) if abs(step - round(step)) < 1e-6 else None
+
+
+def positions_at_rate(positions: np.ndarray, fps: float) -> np.ndarray:
+    k = decimation(fps)
+    return positions[::k].copy() if k else resample(positions, SOURCE_FPS, fps)
 
 
 def corrupt(positions: np.ndarray, protocol: Protocol, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -116,8 +144,15 @@ class RiggedCase:
     rest_lengths: np.ndarray  # (22,) the rig's rest bone lengths, cm
 
 
-def rigged_case(path: str | os.PathLike, protocol: Protocol, seed: int | None = None) -> RiggedCase:
+def rigged_case(
+    path: str | os.PathLike, protocol: Protocol, seed: int | None = None, fps: float = SOURCE_FPS
+) -> RiggedCase:
     clean = read_bvh(path).frames(CMU_LEAD_IN_FRAMES)
+    if fps != SOURCE_FPS:  # every k-th frame: Euler channels are not interpolated across their wraps
+        k = decimation(fps)
+        if k is None:
+            raise ValueError(f"the rigged path runs at rates that divide {SOURCE_FPS:g} fps, not {fps:g}")
+        clean = Motion(clean.skeleton, clean.channels[::k].copy(), clean.frame_time_s * k, clean.source)
     truth = motion_model_positions(clean)
     seed = take_seed(Path(path).name, protocol) if seed is None else seed
     noisy, missing = corrupt(truth, protocol, seed)
@@ -137,7 +172,7 @@ def clean_rigged(case: RiggedCase, denoiser) -> np.ndarray:
     translations, rotations = local_transforms(case.noisy)
     positions = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
     missing = addon_missing(positions, case.missing, denoiser, case.rest_lengths, check_bone_lengths=True)
-    cleaned = denoiser.denoise(positions, missing, case.rest_lengths, enforce_bone_lengths=True)
+    cleaned = addon_denoise(denoiser, positions, missing, case.rest_lengths, case.noisy.fps)
     resolved = CMU_BVH_JOINT_MAP.resolve(case.noisy.skeleton.joint_names)
     new_rot, new_trans = solve_pose(case.noisy.skeleton, rotations, translations, cleaned, resolved)
     return skeleton_model_positions(case.noisy.skeleton, new_rot, new_trans, CMU_BVH_JOINT_MAP)
@@ -184,6 +219,17 @@ def reference_glitches(
     return fast
 
 
+def glitches_at_rate(truth: np.ndarray, fps: float) -> np.ndarray:
+    """(frames at ``fps``,) the capture glitches of a 120 fps take (``truth``), found at the rate it
+    was captured at and carried to the frames of its version at ``fps``: a leg spun over five frames
+    at 120 fps is one frame at 24, too brief there for any speed to show what it is."""
+    glitches = reference_glitches(truth, SOURCE_FPS)
+    if fps == SOURCE_FPS:
+        return glitches
+    t = np.arange(len(positions_at_rate(truth, fps))) * (SOURCE_FPS / fps)
+    return glitches[np.floor(t).astype(int)] | glitches[np.minimum(np.ceil(t).astype(int), len(truth) - 1)]
+
+
 def addon_missing(positions, missing, denoiser, rest_lengths, check_bone_lengths=False) -> np.ndarray:
     """What the add-on hands its model as missing (Fill Gaps, on by default): the lost joints and
     the spikes it detects. Its other check, bones off their rest length by 10%, is for rigs (where
@@ -194,6 +240,13 @@ def addon_missing(positions, missing, denoiser, rest_lengths, check_bone_lengths
         positions, missing, rest_lengths, cm_per_unit, check_bone_lengths=check_bone_lengths
     )
     return missing | spikes | stretched
+
+
+def addon_denoise(denoiser, positions, missing, rest_lengths, fps, gate: bool = True) -> np.ndarray:
+    """The model as the add-on runs it after detection: told the rate, the seen joints taking the
+    share of its correction that the take's jitter asks for, rest bone lengths enforced."""
+    share = denoiser.jitter_share(positions, missing, rest_lengths, fps)[0] if gate else 1.0
+    return denoiser.denoise(positions, missing, rest_lengths, enforce_bone_lengths=True, fps=fps, share=share)
 
 
 def run_methods(noisy, missing, fps, rest_lengths, params, models):
@@ -207,8 +260,11 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models):
             else function(noisy, fps=fps, **params.get(name, {}))
         )
     for label, (denoiser, addon) in models.items():
-        given = addon_missing(noisy, missing, denoiser, rest_lengths) if addon else missing
-        out[label] = denoiser.denoise(noisy, given, rest_lengths, enforce_bone_lengths=addon)
+        if addon:
+            given = addon_missing(noisy, missing, denoiser, rest_lengths)
+            out[label] = addon_denoise(denoiser, noisy, given, rest_lengths, fps)
+        else:
+            out[label] = denoiser.denoise(noisy, missing, rest_lengths, enforce_bone_lengths=False, fps=fps)
     return out
 
 
@@ -266,60 +322,141 @@ class Cell:
         )
 
 
-def evaluate(args) -> list[dict]:
-    params = json.loads(BASELINES_FILE.read_text()) if BASELINES_FILE.exists() else {}
-    if not params:
-        raise SystemExit(f"{BASELINES_FILE} is missing: run with --tune first")
-    model_paths = args.model or [p for p in DEFAULT_MODELS if os.path.exists(p)]
+def _load_models(paths) -> dict:
     models = {}
-    for path in model_paths:
+    for path in paths:
         denoiser = load_model(path)
         models[denoiser.name] = (denoiser, denoiser.name == "eld")  # the add-on's default runs as the add-on does
-    subjects = set(args.subjects.split(",")) if args.subjects else None
-    takes = load_takes(args.data, subjects, args.quick)
-    protocols = [p for p in PROTOCOLS if not args.quick or p.name in QUICK]
-    print(
-        f"{len(takes)} takes, {sum(len(t[3]) for t in takes)} frames; methods: "
-        f"{['noisy', *baselines.METHODS, *models]}",
-        flush=True,
+    return models
+
+
+def _record(protocol: str, fps: float, group: str, method: str, cell: Cell, p: Protocol | None = None) -> dict:
+    return dict(
+        protocol=protocol,
+        fps=fps,
+        snr_db=p.snr_db if p else None,
+        gap_frames=p.gap_frames if p else None,
+        sigma_cm=p.sigma_cm if p else None,
+        motion_type=group,
+        method=method,
+        **cell.record(),
     )
+
+
+def evaluate_rate(
+    takes, fps: float, protocols, params: dict, models: dict, glitches: dict, figure: list | None = None
+) -> list[dict]:
+    """Every protocol on the takes at ``fps``, then what the add-on does to clean input (protocol
+    ``clean``: the RMSE is the change; ``eld_ungated`` is the model without the jitter gate;
+    ``eld_unrepaired`` leaves out the frames where the add-on found and repaired a fault too) and to
+    its own output of the 1 cm jitter protocol (``second_pass``). ``glitches``: take -> unscored frames."""
     cells: dict[tuple, Cell] = {}
-    figure_case = None
-    glitches = {name: reference_glitches(truth, fps) for name, _s, _m, truth, fps in takes}
+    cleaned_once = {}
     for protocol in protocols:
         start = time.time()
-        for name, _subject, motion_type, truth, fps in takes:
+        for name, _subject, motion_type, truth, _f in takes:
             noisy, missing = corrupt(truth, protocol, take_seed(name, protocol))
             rest = bone_lengths(truth[:1])[0]
             estimates = run_methods(noisy, missing, fps, rest, params.get(protocol.name, {}), models)
             for method, estimate in estimates.items():
                 for group in (motion_type, "all"):
-                    cell = cells.setdefault((protocol.name, group, method), Cell())
-                    cell.add(estimate, truth, missing, fps, glitches[name])
-            if protocol.name == "gap120" and figure_case is None and motion_type == "walking":
-                figure_case = (name, truth, noisy, estimates)
-        print(f"  {protocol.name}: {time.time() - start:.1f} s", flush=True)
+                    cells.setdefault((protocol.name, group, method), Cell()).add(
+                        estimate, truth, missing, fps, glitches[name]
+                    )
+            if protocol.name == "jitter1cm" and "eld" in estimates:
+                cleaned_once[name] = estimates["eld"]
+            if figure is not None and not figure and protocol.name == "gap120" and motion_type == "walking":
+                figure.append((name, truth, noisy, estimates))
+        print(f"  {rate_key(fps)} fps {protocol.name}: {time.time() - start:.1f} s", flush=True)
+    if "eld" in models:
+        denoiser = models["eld"][0]
+        for name, _subject, motion_type, truth, _f in takes:
+            rest = bone_lengths(truth[:1])[0]
+            none = np.zeros(truth.shape[:2], bool)
+            given = addon_missing(truth, none, denoiser, rest)
+            kept = addon_denoise(denoiser, truth, given, rest, fps)
+            repaired = glitches[name] | given.any(axis=1)
+            runs = {
+                ("clean", "eld"): (kept, truth, glitches[name]),
+                ("clean", "eld_unrepaired"): (kept, truth, repaired),
+                ("clean", "eld_ungated"): (addon_denoise(denoiser, truth, given, rest, fps, gate=False), truth, None),
+            }
+            if name in cleaned_once:
+                once = cleaned_once[name]
+                again = addon_missing(once, none, denoiser, rest)
+                runs[("second_pass", "eld")] = (addon_denoise(denoiser, once, again, rest, fps), once, None)
+            for (protocol, method), (estimate, reference, unscored) in runs.items():
+                for group in (motion_type, "all"):
+                    cells.setdefault((protocol, group, method), Cell()).add(
+                        estimate, reference, none, fps, glitches[name] if unscored is None else unscored
+                    )
     by_name = {p.name: p for p in protocols}
-    records = []
-    for (pname, group, method), cell in cells.items():
-        p = by_name[pname]
-        records.append(
-            dict(
-                protocol=pname,
-                snr_db=p.snr_db,
-                gap_frames=p.gap_frames,
-                sigma_cm=p.sigma_cm,
-                motion_type=group,
-                method=method,
-                **cell.record(),
-            )
-        )
+    return [
+        _record(pname, fps, group, method, cell, by_name.get(pname)) for (pname, group, method), cell in cells.items()
+    ]
+
+
+def evaluate_rigged(paths, fps: float, params: dict, denoiser, glitches: dict) -> list[dict]:
+    """The rigged path (the corruption baked into bone rotations, as a user's armature has it) at
+    ``fps``: the noisy rig's joints, the tuned classical filters on them, and the add-on's cleanup.
+    ``glitches``: take name -> unscored frames."""
+    cells: dict[tuple, Cell] = {}
+    protocols = [p for p in PROTOCOLS if p.name in RIGGED_PROTOCOLS]
+    for protocol in protocols:
+        for path, motion_type in paths:
+            case = rigged_case(path, protocol, fps=fps)
+            translations, rotations = local_transforms(case.noisy)
+            noisy = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
+            estimates = {"noisy": noisy, "eld": clean_rigged(case, denoiser)}
+            for name, (function, _) in baselines.METHODS.items():
+                if name in params.get(protocol.name, {}):
+                    kwargs = dict(params[protocol.name][name], **({"fps": fps} if name == "butterworth" else {}))
+                    estimates[name] = function(noisy, **kwargs)
+            for method, estimate in estimates.items():
+                for group in (motion_type, "all"):
+                    cells.setdefault((f"rigged_{protocol.name}", group, method), Cell()).add(
+                        estimate, case.truth, case.missing, fps, glitches[Path(path).name]
+                    )
+    return [_record(pname, fps, group, method, cell) for (pname, group, method), cell in cells.items()]
+
+
+def tuned_params(fps: float) -> dict:
+    params = json.loads(BASELINES_FILE.read_text()) if BASELINES_FILE.exists() else {}
+    if rate_key(fps) not in params:
+        raise SystemExit(f"no baselines tuned at {rate_key(fps)} fps in {BASELINES_FILE}: run --tune --fps {fps:g}")
+    return params[rate_key(fps)]
+
+
+def evaluate(args) -> list[dict]:
+    rates = [float(v) for v in args.fps.split(",")]
+    params = {fps: tuned_params(fps) for fps in rates}
+    models = _load_models(args.model or [p for p in DEFAULT_MODELS if os.path.exists(p)])
+    subjects = set(args.subjects.split(",")) if args.subjects else None
+    takes = load_takes(args.data, subjects, args.quick)
+    protocols = [p for p in PROTOCOLS if not args.quick or p.name in QUICK]
+    print(
+        f"{len(takes)} takes, {sum(len(t[3]) for t in takes)} frames at 120 fps; rates {rates}; methods: "
+        f"{['noisy', *baselines.METHODS, *models]}",
+        flush=True,
+    )
+    records, figure = [], []
+    rigged_paths = [(Path(args.data) / name, motion_type) for name, _s, motion_type, _p, _f in takes]
+    for fps in rates:
+        at_rate = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in takes]
+        glitches = {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes}
+        figure_or_none = figure if fps == SOURCE_FPS else None
+        records += evaluate_rate(at_rate, fps, protocols, params[fps], models, glitches, figure_or_none)
+        if "eld" in models and decimation(fps) and not args.quick:
+            start = time.time()
+            records += evaluate_rigged(rigged_paths, fps, params[fps], models["eld"][0], glitches)
+            print(f"  {rate_key(fps)} fps rigged: {time.time() - start:.1f} s", flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps(records, indent=1))
-    (out / "results.md").write_text(markdown(records, protocols))
-    if figure_case is not None:
-        plots(figure_case, out)
+    at_source = [r for r in records if r["fps"] == SOURCE_FPS] or records
+    (out / "results.md").write_text(markdown(at_source, protocols))
+    if figure:
+        plots(figure[0], out)
     print(f"wrote {out / 'results.json'}, {out / 'results.md'}")
     return records
 
@@ -413,11 +550,21 @@ def plots(case, out: Path) -> None:
 
 
 def tune(args) -> dict:
-    """Grid-search each baseline per protocol on the validation subjects; save to baselines.json."""
+    """Grid-search each baseline per protocol and rate on the validation subjects; save to baselines.json."""
     takes = load_takes(args.data, set(SPLIT["val"]), quick=False)
     print(f"tuning on {len(takes)} validation takes of subjects {SPLIT['val']}", flush=True)
+    saved = json.loads(BASELINES_FILE.read_text()) if BASELINES_FILE.exists() else {}
+    result = {key: value for key, value in saved.items() if key not in {p.name for p in PROTOCOLS}}  # per rate
+    for fps in [float(v) for v in args.fps.split(",")]:
+        at_rate = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in takes]
+        result[rate_key(fps)] = tune_rate(at_rate, fps, {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes})
+        BASELINES_FILE.write_text(json.dumps(result, indent=1) + "\n")
+    return result
+
+
+def tune_rate(takes, fps: float, glitches: dict) -> dict:
     result = {}
-    scored = {t[0]: ~reference_glitches(t[3], t[4]) for t in takes}
+    scored = {name: ~unscored for name, unscored in glitches.items()}
     for protocol in PROTOCOLS:
         result[protocol.name] = {}
         corrupted = [(corrupt(t[3], protocol, take_seed(t[0], protocol)), t) for t in takes]
@@ -425,18 +572,19 @@ def tune(args) -> dict:
             if not grid:
                 continue
             ((key, values),) = grid.items()
+            if name == "butterworth":  # a low-pass cutoff must lie below the Nyquist rate
+                values = [v for v in values if v < 0.45 * fps]
             scores = []
             for value in values:
                 sq = n = 0.0
-                for (noisy, _missing), (take, _s, _m, truth, fps) in corrupted:
+                for (noisy, _missing), (take, _s, _m, truth, _f) in corrupted:
                     kwargs = {key: value, **({"fps": fps} if name == "butterworth" else {})}
                     est = function(noisy, **kwargs)
                     sq += float(np.sum((est - truth)[scored[take]] ** 2))
                     n += truth[scored[take]].size
                 scores.append(np.sqrt(sq / n))
             result[protocol.name][name] = {key: values[int(np.argmin(scores))]}
-        print(f"  {protocol.name}: {result[protocol.name]}", flush=True)
-    BASELINES_FILE.write_text(json.dumps(result, indent=1) + "\n")
+        print(f"  {rate_key(fps)} fps {protocol.name}: {result[protocol.name]}", flush=True)
     return result
 
 
@@ -448,6 +596,9 @@ def main(argv=None) -> int:
     parser.add_argument("--subjects", default=None, help="comma-separated subjects to evaluate (default: all)")
     parser.add_argument("--quick", action="store_true", help="one take per motion type, three protocols")
     parser.add_argument("--tune", action="store_true", help="re-tune the baselines on the validation subjects")
+    parser.add_argument(
+        "--fps", default=",".join(rate_key(r) for r in RATES), help="comma-separated rates (default: %(default)s)"
+    )
     args = parser.parse_args(argv)
     if args.tune:
         tune(args)
@@ -460,4 +611,4 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["PROTOCOLS", "Protocol", "corrupt", "evaluate", "main", "tune"]
+__all__ = ["PROTOCOLS", "RATES", "Protocol", "corrupt", "evaluate", "main", "positions_at_rate", "tune"]

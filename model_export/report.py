@@ -250,6 +250,98 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The frame-rate issue's targets, fixed before the numbers were seen: in every cell eld is below the
+#: noisy input, and in every SNR and realistic cell at most this share of the best classical method.
+TARGET_SHARE = 0.8
+TARGET_PROTOCOLS = ("snr1", "snr10", "snr20", "jitter1cm", "spikes", "occlusion")
+MOTIONS = ("boxing", "walking", "everyday", "dancing", "running/jumping")
+
+
+def at_source_rate(records: list[dict]) -> list[dict]:
+    """The records of the paper's protocols at 120 fps (records from before the rates count as 120)."""
+    return [
+        r for r in records if r.get("fps", 120.0) == 120.0 and r["protocol"] not in ("clean", "second_pass")
+        and not r["protocol"].startswith("rigged_")
+    ]  # fmt: skip
+
+
+def _meets(idx, protocol: str, motion: str) -> bool | None:
+    eld, noisy = idx.get((protocol, motion, "eld")), idx.get((protocol, motion, "noisy"))
+    if eld is None or noisy is None or eld["rmse_cm"] is None:
+        return None
+    ok = eld["rmse_cm"] < noisy["rmse_cm"]
+    best = _best_classical(idx, protocol, motion)
+    if protocol.removeprefix("rigged_") in TARGET_PROTOCOLS and best is not None:
+        ok = ok and eld["rmse_cm"] <= TARGET_SHARE * best[0]
+    return ok
+
+
+def rates_section(records: list[dict]) -> str:
+    """Per rate: every protocol (all test takes), the rigged path, and what a clean take goes through."""
+    rates = sorted({r["fps"] for r in records if "fps" in r})
+    if len(rates) < 2:
+        return ""
+    lines = [
+        "## Frame rates",
+        "",
+        "Every protocol at each rate: the test takes as captured at it (every k-th frame of the 120 fps "
+        "capture), the noise added per frame at that rate, the baselines tuned per rate on the validation "
+        f"subjects. Target per cell: `eld` below the noisy input, and in the SNR and realistic cells at most "
+        f"{TARGET_SHARE:g}x the best classical method; 'cells met' counts the five motion types.",
+        "",
+    ]
+    for fps in rates:
+        idx = _index([r for r in records if r.get("fps") == fps])
+        protocols = [p for p in dict.fromkeys(k[0] for k in idx) if p not in ("clean", "second_pass")]
+        lines += [
+            f"### {fps:g} fps",
+            "",
+            "| protocol | noisy | best classical | eld | eld / best | cells met |",
+            "|---|---|---|---|---|---|",
+        ]
+        for p in protocols:
+            best, eld, noisy = _best_classical(idx, p, "all"), idx.get((p, "all", "eld")), idx.get((p, "all", "noisy"))
+            if best is None or eld is None:
+                continue
+            met = [_meets(idx, p, m) for m in MOTIONS]
+            met = [m for m in met if m is not None]
+            lines.append(
+                f"| {p} | {_fmt(noisy['rmse_cm'])} | {best[1]} {best[0]:.2f} | {eld['rmse_cm']:.2f} | "
+                f"{eld['rmse_cm'] / best[0]:.2f} | {sum(met)} of {len(met)} |"
+            )
+        lines.append("")
+    lines += [
+        "### Do no harm: how much a take with nothing to remove changes (cm RMS, all test takes)",
+        "",
+        "`clean`: the clean take through the add-on's path, its capture glitches unscored (found at 120 fps); "
+        "`outside repairs`: also leaving out the frames where the add-on found a fault in the clean take "
+        "(a spike it filled), with how many frames those were; `ungated`: the model alone, without the "
+        "jitter gate; `second pass`: the 1 cm jitter take's cleaned result cleaned again. The worst motion "
+        "type in brackets.",
+        "",
+        "| rate | clean | outside repairs | repaired frames | ungated | second pass |",
+        "|---|---|---|---|---|---|",
+    ]
+    for fps in rates:
+        idx = _index([r for r in records if r.get("fps") == fps])
+
+        def worst(protocol, method, idx=idx):
+            found = [(idx[(protocol, m, method)]["rmse_cm"], m) for m in MOTIONS if (protocol, m, method) in idx]
+            if not found or (protocol, "all", method) not in idx:
+                return "-"
+            value, motion = max(found)
+            return f"{idx[(protocol, 'all', method)]['rmse_cm']:.3f} ({motion} {value:.3f})"
+
+        kept, unrepaired = idx.get(("clean", "all", "eld")), idx.get(("clean", "all", "eld_unrepaired"))
+        repaired = "-"
+        if kept is not None and unrepaired is not None:
+            repaired = f"{unrepaired['glitch_frames'] - kept['glitch_frames']} of {kept['frames']}"
+        lines.append(f"| {fps:g} fps | {worst('clean', 'eld')} | {worst('clean', 'eld_unrepaired')} | {repaired} | "
+                     f"{worst('clean', 'eld_ungated')} | {worst('second_pass', 'eld')} |")  # fmt: skip
+    lines.append("")
+    return "\n".join(lines) + "\n"
+
+
 def training_records() -> dict[str, dict]:
     """name -> config_name, training settings and seconds per epoch: from checkpoints/NAME.pt when it
     is there, else from the shipped model's metadata (models exported before it was recorded have none)."""
@@ -276,7 +368,7 @@ def training_records() -> dict[str, dict]:
 def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     records = json.loads(Path(argv[0]).read_text())
-    text = build(records, training_records())
+    text = build(at_source_rate(records), training_records()) + "\n" + rates_section(records)
     out = Path(argv[1])
     previous = out.read_text() if out.exists() else ""
     marker = "<!-- reading -->"

@@ -11,6 +11,7 @@ from model_export import evaluate
 
 FIELDS = {
     "protocol",
+    "fps",
     "snr_db",
     "gap_frames",
     "motion_type",
@@ -35,18 +36,22 @@ def test_quick_evaluation_writes_results_and_baselines_beat_the_noise(cmu_dir, s
         os.symlink(cmu_dir / name, data / name)
     (data / "index.csv").write_text("file,subject,motion_type\n09_01.bvh,09,running/jumping\n02_05.bvh.gz,02,boxing\n")
     out = tmp_path / "out"
-    assert evaluate.main(["--data", str(data), "--out", str(out), "--model", str(smoke_onnx), "--quick"]) == 0
+    args = ["--data", str(data), "--out", str(out), "--model", str(smoke_onnx), "--quick", "--fps", "120,30"]
+    assert evaluate.main(args) == 0
     records = json.loads((out / "results.json").read_text())
     assert FIELDS <= set(records[0])
     methods = {r["method"] for r in records}
     assert {"noisy", "butterworth", "savgol", "gaussian", "pchip", "spline", "svt", "smoke"} <= methods
-    cell = {(r["protocol"], r["motion_type"], r["method"]): r for r in records}
-    for motion in ("boxing", "running/jumping", "all"):
-        noisy = cell[("snr10", motion, "noisy")]["rmse_cm"]
-        assert cell[("snr10", motion, "butterworth")]["rmse_cm"] < 0.5 * noisy
-        assert cell[("gap60", motion, "pchip")]["masked_rmse_cm"] > 0
+    assert {r["fps"] for r in records} == {120.0, 30.0}
+    cell = {(r["fps"], r["protocol"], r["motion_type"], r["method"]): r for r in records}
+    for fps in (120.0, 30.0):
+        for motion in ("boxing", "running/jumping", "all"):
+            noisy = cell[(fps, "snr10", motion, "noisy")]["rmse_cm"]
+            assert cell[(fps, "snr10", motion, "butterworth")]["rmse_cm"] < 0.5 * noisy
+            assert cell[(fps, "gap60", motion, "pchip")]["masked_rmse_cm"] > 0
     frames = (149 - 8) + (1855 - 8)  # the two takes without the CMU lead-in
-    assert cell[("snr10", "all", "noisy")]["n_windows"] == frames // 120
+    assert cell[(120.0, "snr10", "all", "noisy")]["frames"] == frames
+    assert cell[(30.0, "snr10", "all", "noisy")]["frames"] == sum(-(-(n - 8) // 4) for n in (149, 1855))
     table = (out / "results.md").read_text()
     assert "Table 1-2" in table and "Table 3-4" in table and "| butterworth |" in table
 
