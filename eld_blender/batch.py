@@ -361,6 +361,7 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
         ),
         root_matrix=Y_UP_TO_Z_UP,
         first_frame=first,
+        fps=motion.fps,
         progress=lambda _stage: _stop.check(),  # a stopped run leaves a long take between its stages
     )
     del rotations, translations

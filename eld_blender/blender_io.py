@@ -225,7 +225,7 @@ class Take:
     """An armature's take over a frame range, in the rig's hierarchy order."""
 
     rig: Rig
-    frames: npt.NDArray[np.int64]  # (frames,) scene frame numbers
+    frames: npt.NDArray[np.float64]  # (frames,) scene frames of the take's frames (its keys' times)
     rotations: npt.NDArray[np.float32]  # (frames, bones, 3, 3) local rotations (finite)
     translations: npt.NDArray[np.float64]  # (frames, bones, 3) local translations (finite)
     rotation_values: list[npt.NDArray[np.float64]]  # per bone (frames, 3 or 4) in its rotation mode
@@ -235,6 +235,7 @@ class Take:
     missing_rotation: npt.NDArray[np.bool_]  # (frames, bones) no key, or a NaN key, for the bone's rotation
     missing_location: npt.NDArray[np.bool_]  # (frames, bones) ... for its location
     reasons: list[str] = field(default_factory=list)  # why the evaluated path was taken
+    frame_step: float = 1.0  # scene frames between the take's frames: not 1 where the import scaled its time
     curve_keys: dict = field(default_factory=dict, repr=False)  # (bone, property, index) -> (keys, 2) as read
 
     def missing_joints(self, joint_map: ResolvedJointMap) -> npt.NDArray[np.bool_]:
@@ -307,7 +308,7 @@ def _bone_channels(
     return channels, other
 
 
-def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, first: int, last: int) -> list[str]:
+def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, frames: npt.NDArray) -> list[str]:
     reasons = []
     anim = obj.animation_data
     if object_curves:
@@ -332,7 +333,7 @@ def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, first: int, 
             reasons.append(f"non-default inheritance on {name}")
         if np.abs(np.array(pbone.scale) - 1.0).max() > 1e-6 and (name, "scale") not in channels:
             reasons.append(f"scale on {name}")
-    frames = np.arange(first, last + 1, dtype=np.float64)
+    first, last = frames[0], frames[-1]
     for (name, prop), channel in channels.items():
         if prop == "scale":
             values = np.concatenate([keys[:, 1] for keys in channel.keys.values()])
@@ -344,8 +345,8 @@ def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, first: int, 
                 reasons.append(f"muted curves or modifiers on {name}")
                 break
             keys = channel.keys[index][:, 0]
-            inside = keys[(keys >= first - 1e-6) & (keys <= last + 1e-6)]
-            if len(inside) != len(frames) or np.abs(inside - frames).max(initial=0.0) > 1e-6:
+            inside = keys[(keys >= first - _tolerance(first)) & (keys <= last + _tolerance(last))]
+            if len(inside) != len(frames) or np.any(np.abs(inside - frames) > _tolerance(frames)):
                 reasons.append(f"keys not on every frame for {name}")
                 break
     return sorted(set(reasons))
@@ -370,28 +371,81 @@ def _fill_nan_rows(values: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray[np.boo
     return out, bad
 
 
-def _is_dense(channel: _Channel, first: int, last: int) -> bool:
+def _tolerance(frame) -> npt.NDArray | float:
+    """How far a stored key time may sit from where it was meant (float32 keys: about 1e-7 of the frame)."""
+    return 1e-3 + 2.5e-7 * np.abs(frame)
+
+
+def _is_dense(channel: _Channel, frames: npt.NDArray, step: float) -> bool:
+    """Keys on the take's frames (whole frames, or every ``step`` frames), at most few of them missing."""
+    first, last = frames[0], frames[-1]
     for keys in channel.keys.values():
-        inside = keys[(keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6), 0]
-        if len(inside) < 2 or np.abs(inside - np.round(inside)).max() > 1e-6:  # dense mocap sits on whole frames
+        inside = keys[(keys[:, 0] >= first - _tolerance(first)) & (keys[:, 0] <= last + _tolerance(last)), 0]
+        at = (inside - first) / step
+        if len(inside) < 2 or np.any(np.abs(at - np.round(at)) * step > _tolerance(inside)):  # dense mocap sits on them
             return False
-        if np.mean(np.abs(np.diff(inside) - 1.0) < 1e-6) < DENSE_SHARE:
+        if np.mean(np.abs(np.diff(np.round(at)) - 1.0) < 1e-6) < DENSE_SHARE:
             return False
     return True
 
 
-def _keyed_frames(channel: _Channel | None, frames: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
+def take_frames(channels: dict, first: int, last: int) -> tuple[npt.NDArray[np.float64], float]:
+    """The take's frames inside ``first..last`` (scene frames) and the scene frames between them.
+
+    Whole frames (step 1) unless the keys lie between frames: an import that scaled the take's time
+    to the scene's rate keys every 0.8 frames (a 30 fps take in a 24 fps scene), and the take is then
+    cleaned on its own keys, at its own rate. Keys between frames on no common spacing are refused:
+    cleaning them frame by frame would resample the motion and lose the keys' timing."""
+    grid = None
+    for (name, _prop), channel in channels.items():
+        for keys in channel.keys.values():
+            inside = keys[(keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6), 0].astype(np.float64)
+            off = np.abs(inside - np.round(inside)) > _tolerance(inside)
+            if not off.any():
+                continue
+            steps = np.diff(inside)
+            step = float(np.median(steps)) if len(steps) else 0.0
+            at = (inside - inside[0]) / step if step > 0 else inside
+            regular = step > 0 and not np.any(np.abs(at - np.round(at)) * step > _tolerance(inside))
+            if regular and grid is not None:  # every channel on the same spacing and phase
+                phase = (inside[0] - grid[0]) / step
+                regular = abs(grid[1] - step) <= 1e-4 * step and abs(phase - round(phase)) * step <= _tolerance(
+                    inside[0]
+                )
+            if not regular:
+                raise ReadError(
+                    f"{int(off.sum())} keys of {name!r} lie between frames (the first at frame "
+                    f"{float(inside[off][0]):.3f}) on no common spacing: key the take on whole frames, "
+                    "or set the scene's frame rate to the take's and import it without time scaling"
+                )
+            grid = grid or (float(inside[0]), step)
+    if grid is None:
+        return np.arange(first, last + 1, dtype=np.float64), 1.0
+    start, step = grid
+    start -= np.floor((start - first) / step + 1e-6) * step  # the earliest grid point in the range
+    n = int(np.floor((last - start) / step + 1e-6)) + 1
+    return start + step * np.arange(n), step
+
+
+def _keyed_frames(channel: _Channel | None, frames: npt.NDArray, step: float = 1.0) -> npt.NDArray[np.bool_]:
     """(frames,) False where a curve of the channel skips a frame between its first and last key (a
     gap); frames before the first or after the last key are not gaps (the take starts or ends there)."""
     keyed = np.ones(len(frames), dtype=bool)
     if channel is None:
         return keyed
     for keys in channel.keys.values():
-        at = np.round(keys[:, 0]).astype(np.int64) - frames[0]
-        has = (frames < np.round(keys[0, 0])) | (frames > np.round(keys[-1, 0]))
-        has[at[(at >= 0) & (at < len(frames))]] = True
-        keyed &= has
+        keyed &= _has_key(keys[:, 0], frames, step)
     return keyed
+
+
+def _has_key(times: npt.NDArray, frames: npt.NDArray, step: float) -> npt.NDArray[np.bool_]:
+    """(frames,) True where a key sits on the frame, or the frame lies outside the keys' span."""
+    has = (frames < times[0] - _tolerance(times[0])) | (frames > times[-1] + _tolerance(times[-1]))
+    at = np.round((times - frames[0]) / step).astype(np.int64)
+    on = (at >= 0) & (at < len(frames))
+    on[on] &= np.abs(frames[at[on]] - times[on]) <= _tolerance(times[on])
+    has[at[on]] = True
+    return has
 
 
 def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: bool = False, threads: int = 1) -> Take:
@@ -404,9 +458,9 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
     rig = armature_rig(obj)
     fcurves = action_fcurves(obj)
     channels, object_curves = _bone_channels(fcurves, rig.bone_names)
-    frames = np.arange(first, last + 1, dtype=np.int64)
+    frames, step = take_frames(channels, first, last)
     n_frames, n_bones = len(frames), len(rig.bone_names)
-    reasons = _evaluated_path_reasons(obj, rig, channels, object_curves, first, last)
+    reasons = _evaluated_path_reasons(obj, rig, channels, object_curves, frames)
     if force_evaluated:
         reasons.append("asked for")
 
@@ -416,9 +470,9 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
     for k, name in enumerate(rig.bone_names):
         for kind, prop in (("location", "location"), ("rotation", rotation_property(rig.rotation_modes[k]))):
             channel = channels.get((name, prop))
-            if channel is not None and _is_dense(channel, first, last):
+            if channel is not None and _is_dense(channel, frames, step):
                 dense_channels.add((name, prop))
-                keyed[kind][:, k] = _keyed_frames(channel, frames)
+                keyed[kind][:, k] = _keyed_frames(channel, frames, step)
 
     root_matrix = np.array(obj.matrix_world, dtype=np.float64)
     if not reasons:
@@ -440,6 +494,7 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
         ~keyed["rotation"] | nan_rot,
         ~keyed["location"] | nan_loc,
         reasons,
+        step,
         # Kept for the write plan, which then need not read them again; long takes let them go
         # (at 100,000 frames they would hold some 200 MB through the cleanup).
         {(name, prop, index): keys for (name, prop), ch in channels.items() for index, keys in ch.keys.items()}
@@ -463,7 +518,7 @@ def _read_fast(obj, rig: Rig, channels, frames, threads: int = 1):
             channel = channels.get((name, prop))
             if channel is not None:
                 for index, keys in channel.keys.items():
-                    start = int(np.searchsorted(keys[:, 0], first - 1e-6))
+                    start = int(np.searchsorted(keys[:, 0], first - _tolerance(first)))
                     values[:, index] = keys[start : start + n_frames, 1]
             values, bad = _fill_nan_rows(values)
             nan_rows["location" if prop == "location" else "rotation"].append(bad)
@@ -498,7 +553,7 @@ def _read_evaluated(obj, rig: Rig, frames):
     }
     try:
         for i, frame in enumerate(frames):  # the general path: Blender evaluates each frame
-            scene.frame_set(int(frame))
+            scene.frame_set(int(np.floor(frame)), subframe=float(frame - np.floor(frame)))
             pose_bones.foreach_get("matrix", matrices[i])
             for prop, buffer in raw.items():
                 pose_bones.foreach_get(prop, buffer[i])
@@ -544,7 +599,7 @@ def evaluated_joint_heads_tails(obj: bpy.types.Object, frames) -> tuple[npt.NDAr
     tails = np.empty_like(heads)
     try:
         for i, frame in enumerate(frames):  # the reference: Blender evaluates each frame
-            scene.frame_set(int(frame))
+            scene.frame_set(int(np.floor(frame)), subframe=float(frame - np.floor(frame)))
             obj.pose.bones.foreach_get("head", heads[i])
             obj.pose.bones.foreach_get("tail", tails[i])
     finally:
@@ -589,7 +644,7 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense, keys=None) -
     fc.keyframe_points.foreach_get("handle_left_type", kinds[:n])
     fc.keyframe_points.foreach_get("handle_right_type", kinds[n:])
     first, last = frames[0], frames[-1]
-    inside = (keys[:, 0] >= first - 1e-6) & (keys[:, 0] <= last + 1e-6)
+    inside = (keys[:, 0] >= first - _tolerance(first)) & (keys[:, 0] <= last + _tolerance(last))
     new_y = keys[:, 1].copy()
     new_y[inside] = np.interp(keys[inside, 0], frames, values)
     handles = None
@@ -606,10 +661,8 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense, keys=None) -
     co = keys.copy()
     co[:, 1] = new_y
     if dense:
-        span = np.zeros(len(frames), dtype=bool)
-        if n:
-            span = (frames >= np.round(keys[0, 0])) & (frames <= np.round(keys[-1, 0]))
-        have = np.isin(frames, np.round(keys[inside, 0]).astype(np.int64)) | ~span  # keys only inside the take
+        step = float(frames[1] - frames[0]) if len(frames) > 1 else 1.0
+        have = _has_key(keys[:, 0], frames, step) if n else np.ones(len(frames), bool)
         if not have.all():  # a gap the model filled: key it, with the curve's usual interpolation
             interp = np.empty(n, dtype=np.int32)
             fc.keyframe_points.foreach_get("interpolation", interp)

@@ -166,6 +166,7 @@ def denoise_armature(
             progress=cleanup_progress,
             first_frame=ready.first,
             free_joints=set(bones) if only_selected else None,
+            fps=_fps() / take.frame_step,  # a take scaled to the scene's rate on import: its own rate
         )
         clock[0] = time.perf_counter()
         if results is not None:
@@ -177,7 +178,7 @@ def denoise_armature(
             action=obj.animation_data.action.name,
             frame_start=ready.first,
             frame_end=ready.last,
-            fps=_fps(),
+            frame_step=take.frame_step,
             read_path=take.path,
             model=f"{ready.denoiser.name} {ready.denoiser.version}",
             joint_map=joint_map,
@@ -244,13 +245,23 @@ def analyse_armature(
         rig.skeleton, take.rotations, take.translations, ready.resolved, ready.denoiser.body_scale,
         take.root_matrix, take.missing_joints(ready.resolved), rig.bone_names,
     )  # fmt: skip
-    found.update(armature=obj.name, fps=_fps(), read_path=take.path)
+    found.update(armature=obj.name, fps=_fps() / take.frame_step, frame_step=take.frame_step, read_path=take.path)
     return found
+
+
+def _jitter_words(summary: dict) -> str:
+    jitter, share = summary.get("jitter_cm"), summary.get("jitter_share", 1.0)
+    if jitter is None:
+        return ""
+    if share <= 0.0:
+        return f"jitter {jitter:.2f} cm, too little to remove, motion kept; "
+    return f"jitter {jitter:.2f} cm{f', {share:.0%} of the correction taken' if share < 1.0 else ''}; "
 
 
 def summary_line(summary: dict) -> str:
     return (
-        f"Denoised {summary['frames']} frames of {summary['armature']} in {summary['seconds']:.2f} s: "
-        f"mean correction {summary['mean_correction_cm']:.2f} cm, max {summary['max_correction_cm']:.2f} cm, "
+        f"Denoised {summary['frames']} frames of {summary['armature']} at {summary['fps']:.4g} fps in "
+        f"{summary['seconds']:.2f} s: {_jitter_words(summary)}mean correction {summary['mean_correction_cm']:.2f} cm, "
+        f"max {summary['max_correction_cm']:.2f} cm, "
         f"{summary['gaps_filled']} gap and {summary['spikes_filled']} spike joint-frames filled"
     )

@@ -2,6 +2,7 @@
 
 import bpy
 
+from .core.rates import MAX_FPS, MIN_FPS
 from .ops import last_summary
 
 
@@ -72,7 +73,10 @@ def draw_denoise_panel(layout, context) -> None:
         start, end = action.frame_range
         scene = context.scene
         col.label(text=f"Action: {action.name}", icon="ACTION")
-        col.label(text=f"Frames {int(start)}-{int(end)} at {scene.render.fps / scene.render.fps_base:.4g} fps")
+        fps = scene.render.fps / scene.render.fps_base
+        col.label(text=f"Frames {int(start)}-{int(end)} at {fps:.4g} fps")
+        if not MIN_FPS <= fps <= MAX_FPS:
+            col.label(text="Rate outside 23.976-240 fps: not cleaned", icon="ERROR")
     _joint_map_status(col, obj, settings.joint_map)
     _model_label(col, settings.model, context)
 

@@ -13,12 +13,16 @@ import bpy
 import numpy as np
 import pytest
 
-from eld_blender.core.bvh import read_bvh
+from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.jointset import motion_model_positions
+from model_export.evaluate import PROTOCOLS, rigged_case
 
 from .takes import BUNDLED, REPO, import_bvh, keys_snapshot
 
+JITTER = next(p for p in PROTOCOLS if p.name == "jitter1cm")
+
 GOOD = {"02_01.bvh", "takes/05_06.bvh", "takes/02_01.fbx", "scenes/02_01.blend"}
+CLEAN = {"takes/05_06.bvh"}  # a clean capture: left as it is; the others carry 1 cm of jitter in their rotations
 BAD = {"broken.bvh": "BVHError", "takes/no_armature.fbx": "no armature"}
 
 
@@ -30,11 +34,12 @@ def _digest(folder: Path) -> dict[str, str]:
 
 @pytest.fixture(scope="module")
 def library(tmp_path_factory, cmu_dir):
-    """A small mocap library: real takes as BVH, FBX and .blend, a truncated BVH, an FBX without an armature."""
+    """A small mocap library: real takes as BVH, FBX and .blend (02_01 jittered, 05_06 clean), a
+    truncated BVH, an FBX without an armature."""
     root = tmp_path_factory.mktemp("library")
     (root / "takes").mkdir()
     (root / "scenes").mkdir()
-    shutil.copy(cmu_dir / "02_01.bvh", root / "02_01.bvh")
+    write_bvh(rigged_case(cmu_dir / "02_01.bvh", JITTER).noisy, root / "02_01.bvh")
     import gzip
 
     with gzip.open(cmu_dir / "05_06.bvh.gz", "rb") as fin:
@@ -87,8 +92,12 @@ def _check_report(report, out):
         record = by_path[name]
         assert record["status"] == "ok", record
         assert record["error"] is None and (out / name).is_file()
-        assert record["frames"] > 300 and record["joints_mapped"] == 22
-        assert 0.05 < record["mean_correction_cm"] < 5.0 and record["seconds"] > 0
+        assert record["frames"] > 300 and record["joints_mapped"] == 22 and record["seconds"] > 0
+        assert record["fps"] == pytest.approx(120.0, abs=1e-3)
+        if name in CLEAN:  # nothing to remove: the motion is kept
+            assert record["jitter_share"] == 0.0 and record["mean_correction_cm"] < 0.05, record
+        else:
+            assert record["jitter_share"] == 1.0 and 0.2 < record["mean_correction_cm"] < 5.0, record
         for key in ("armatures", "fps", "gaps_filled", "spikes_filled", "max_correction_cm",
                     "bone_length_error_before_cm", "bone_length_error_after_cm"):  # fmt: skip
             assert key in record, key
@@ -128,7 +137,7 @@ def test_the_bvh_batch_output_matches_the_operator_in_blender(library, tmp_path,
     assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
     from .takes import model_positions_in_blender
 
-    in_blender = model_positions_in_blender(obj, np.arange(1, 345))
+    in_blender = model_positions_in_blender(obj, np.arange(1, read_bvh(out / "02_01.bvh").n_frames + 1))
     from_batch = motion_model_positions(read_bvh(out / "02_01.bvh"))
     assert np.abs(in_blender - from_batch).max() < 1e-3  # cm: the same core path
 
@@ -157,7 +166,7 @@ def test_jobs_two_skip_existing_dry_run_and_a_crashing_worker(library, tmp_path)
     record = next(r for r in report["files"] if r["path"].endswith("02_01.bvh"))
     assert record["status"] == "ok" and set(record["joints"]) == set(__import__("eld_blender.core.jointset",
            fromlist=["MODEL_JOINTS"]).MODEL_JOINTS)  # fmt: skip
-    assert all(0.0 <= j["jitter_cm"] < 1.0 for j in record["joints"].values())
+    assert all(0.2 < j["jitter_cm"] < 1.5 for name, j in record["joints"].items() if name != "Hips"), record
     assert run.returncode == 1  # no_armature.fbx
 
 
