@@ -476,7 +476,7 @@ def _merge(records: list[dict], names: list[str]) -> dict:
     """One record for a file from its armatures' summaries."""
     out = {"armatures": names, "per_armature": records}
     first = records[0]
-    for key in ("fps", "joints_mapped", "read_path"):
+    for key in ("fps", "frame_step", "jitter_cm", "jitter_share", "joints_mapped", "read_path"):
         if key in first:
             out[key] = first[key]
     out.update(_aggregate(records))

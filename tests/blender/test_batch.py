@@ -255,7 +255,7 @@ def test_a_take_with_namespaced_joint_names_is_written_back_readable_by_both_rea
     from eld_blender.core.bvh import write_bvh
     from eld_blender.core.skeleton import motion_positions
 
-    motion = read_bvh(cmu_dir / "02_01.bvh")
+    motion = rigged_case(cmu_dir / "02_01.bvh", JITTER).noisy  # jittered: there is something to clean
     skeleton = motion.skeleton
     renamed = dataclasses.replace(
         motion,

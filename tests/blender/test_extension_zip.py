@@ -11,6 +11,8 @@ from pathlib import Path
 
 import bpy
 
+from eld_blender.core.bvh import write_bvh
+from model_export.evaluate import PROTOCOLS, rigged_case
 from tools import build_extension
 
 
@@ -38,8 +40,10 @@ def test_extension_zips_build_validate_and_the_linux_zip_denoises_without_onnxru
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env.update(PYTHONPATH=str(site), BLENDER_USER_RESOURCES=str(user), PYTHONNOUSERSITE="1")
     check = Path(__file__).with_name("install_zip_check.py")
+    jittered = tmp_path / "02_01_jittered.bvh"  # a clean take would be left as it is
+    write_bvh(rigged_case(cmu_dir / "02_01.bvh", next(p for p in PROTOCOLS if p.name == "jitter1cm")).noisy, jittered)
     run = subprocess.run(
-        [sys.executable, "-S", str(check), str(linux), str(cmu_dir / "02_01.bvh")],
+        [sys.executable, "-S", str(check), str(linux), str(jittered)],
         env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
@@ -52,5 +56,5 @@ def test_extension_zips_build_validate_and_the_linux_zip_denoises_without_onnxru
     assert f"python{report['python']}" in onnxruntime_path.parts  # ... the one for this Python
     assert report["cleaned_changed_keys"] and report["undo_restored_keys"]
     summary = report["summary"]
-    assert summary["frames"] == 344 and summary["joints_mapped"] == 22 and summary["read_path"] == "fast"
-    assert 0.1 < summary["mean_correction_cm"] < 5.0
+    assert summary["frames"] == 336 and summary["joints_mapped"] == 22 and summary["read_path"] == "fast"
+    assert summary["jitter_share"] == 1.0 and 0.1 < summary["mean_correction_cm"] < 5.0

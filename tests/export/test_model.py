@@ -116,17 +116,17 @@ def test_local_fit_tracks_follow_straight_lines_and_parabolas_to_the_window_ends
 
 
 def test_the_default_model_mixes_every_track_and_its_encoder_sees_every_residual():
-    """The encoder sees every track's residual (12 x 66 inputs beside the pose and the mask; with
+    """The encoder sees every track's residual (12 x 66 inputs beside the pose, the mask and the rate; with
     ``fit_residual_inputs`` off, the plain Gaussians' only); the mix chooses among all 12 tracks,
     its logits scaled by the gain."""
     cfg = CONFIGS["eld"]
     model = build(cfg).eval()
     first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
-    assert first.in_features == 3 * 22 + 22 + cfg.n_tracks * 66
+    assert first.in_features == 3 * 22 + 22 + 1 + cfg.n_tracks * 66
     last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
     assert last.out_features == 66 + cfg.n_tracks * 22
     narrow = build(replace(cfg, fit_residual_inputs=False)).eval()
-    assert next(m for m in narrow.encoder if isinstance(m, torch.nn.Linear)).in_features == 88 + 5 * 66
+    assert next(m for m in narrow.encoder if isinstance(m, torch.nn.Linear)).in_features == 89 + 5 * 66
     x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
     assert model(x).shape == narrow(x).shape == (2, cfg.window, 66)
     # the gain scales the logits: with the decoder's mix outputs set to one track's logit, the mix
@@ -148,7 +148,7 @@ def test_the_identity_track_passes_the_input_through():
     model = build(cfg).eval()
     assert cfg.n_tracks == 13 and cfg.n_residual_inputs == 12
     first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
-    assert first.in_features == 3 * 22 + 22 + 12 * 66
+    assert first.in_features == 3 * 22 + 22 + 1 + 12 * 66
     last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
     x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
     with torch.no_grad():

@@ -92,7 +92,7 @@ def test_a_model_with_the_wrong_output_shape_or_nan_output_is_refused_on_load(tm
         load_model(_model_from_the_shipped_one(tmp_path, "shape", wrong_shape))
     with pytest.raises(ModelError, match="gave NaN or infinite output in 1 of 1 windows"):
         load_model(_model_from_the_shipped_one(tmp_path, "nan", _nan_output))
-    assert load_model("eld").run_windows(np.zeros((3, 120, 88), np.float32)).shape == (3, 120, 66)
+    assert load_model("eld").run_windows(np.zeros((3, 120, 89), np.float32)).shape == (3, 120, 66)
 
 
 def test_the_batch_refuses_a_nan_model_as_bad_usage_before_any_file(tmp_path, cmu_dir, capsys):
