@@ -1,7 +1,9 @@
 """Speed of "Denoise Selected Action" on a 10,000-frame take, against Blender's own Butterworth.
 
-The take is real CMU takes of the data's 43-bone skeleton joined end to end (lead-ins dropped),
-imported with Blender's BVH importer. The operator runs on it with the shipped model; each stage's
+The take is real CMU takes of the data's 43-bone skeleton joined end to end (lead-ins dropped), at
+``--fps`` (every k-th frame of the 120 fps captures), with 1 degree of jitter on every rotation
+channel and 0.5 cm on the root's position (a clean take would skip the model: there is nothing to
+remove), imported with Blender's BVH importer. The operator runs on it with the shipped model; each stage's
 time is printed (read, detect, infer, enforce, solve, plan, write). In the same run Blender's
 built-in ``graph.butterworth_smooth`` smooths a copy of the same action, and the ratio is printed.
 Both run ``--repeat`` times, in turn, each on a fresh copy of the imported action, and each is
@@ -14,7 +16,7 @@ is reset first, so that the 10,000-frame run before it does not hide it). The fi
 Blender, Python and numpy it ran on; the last line is one JSON object. Run it in the environment of
 the Blender to measure (`make bench` runs 5.0 and 5.3):
 
-    .venv/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000]         # Blender 5.0
+    .venv/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000] [--fps 30]   # Blender 5.0
     .venv-bpy53/bin/python -m benchmarks.speed [--frames 10000] [--memory-frames 100000]   # Blender 5.3
 """
 
@@ -39,16 +41,28 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"
 TAKES = ["14_12.bvh.gz", "14_30.bvh.gz", "14_29.bvh.gz", "02_10.bvh.gz", "14_17.bvh.gz", "02_01.bvh"]
 
 
-def joined_take(n_frames: int) -> Motion:
+def joined_take(n_frames: int, fps: float = 120.0, seed: int = 0) -> Motion:
+    """``n_frames`` at ``fps`` (a rate that divides 120) of the takes joined, jittered."""
+    step = 120.0 / fps
+    if abs(step - round(step)) > 1e-9:
+        raise SystemExit(f"--fps must divide 120 (every k-th frame of the captures), not {fps:g}")
+    step = int(round(step))
     motions = [read_bvh(DATA / t) for t in TAKES]
     names = motions[0].skeleton.joint_names
     assert all(m.skeleton.joint_names == names for m in motions)
     parts, total = [], 0
-    while total < n_frames:
+    while total < n_frames * step:
         for m in motions:
             parts.append(m.channels[CMU_LEAD_IN_FRAMES:])
             total += len(parts[-1])
-    return Motion(motions[0].skeleton, np.concatenate(parts)[:n_frames], motions[0].frame_time_s)
+    channels = np.concatenate(parts)[: n_frames * step : step].copy()
+    skeleton = motions[0].skeleton
+    rng = np.random.default_rng(seed)
+    rotations = skeleton.rotation_channels[skeleton.rotation_channels >= 0]
+    channels[:, rotations] += rng.normal(0.0, 1.0, (len(channels), len(rotations)))  # degrees
+    root = skeleton.position_channels[0][skeleton.position_channels[0] >= 0]
+    channels[:, root] += rng.normal(0.0, 0.5, (len(channels), len(root)))  # cm
+    return Motion(skeleton, channels, motions[0].frame_time_s * step)
 
 
 def import_take(bpy, motion: Motion, work: Path):
@@ -117,6 +131,7 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", type=int, default=10_000)
     parser.add_argument("--memory-frames", type=int, default=100_000, help="0 skips the memory run")
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--fps", type=float, default=120.0, help="the take's rate: 120 divided by a whole number")
     args = parser.parse_args(argv)
 
     from demo.run_demo import start_blender
@@ -124,7 +139,7 @@ def main(argv=None) -> int:
     bpy, user = start_blender()
     work = Path(tempfile.mkdtemp(prefix="eld_bench_"))
     try:
-        obj, import_s = import_take(bpy, joined_take(args.frames), work)
+        obj, import_s = import_take(bpy, joined_take(args.frames, args.fps), work)
         imported = obj.animation_data.action
         from bl_ext.user_default.eld_blender.denoise import denoise_armature
         from bl_ext.user_default.eld_blender.inference import load_model
@@ -140,7 +155,8 @@ def main(argv=None) -> int:
         stages = summary["timings"]
         total_s = summary["seconds"]
         print(f"Blender {bpy.app.version_string}, Python {sys.version.split()[0]}, numpy {np.__version__}")
-        print(f"take: {args.frames} frames, {len(obj.pose.bones)} bones ({len(TAKES)} CMU takes joined)")
+        print(f"take: {args.frames} frames at {args.fps:g} fps, {len(obj.pose.bones)} bones ({len(TAKES)} CMU "
+              f"takes joined, 1 degree of jitter; the model's share {summary['jitter_share']:.0%})")  # fmt: skip
         print(f"  fastest of {args.repeat} runs each; operator runs "
               + ", ".join(f"{r['seconds']:.3f}" for r in runs) + " s, Butterworth runs "
               + ", ".join(f"{t:.3f}" for t in butterworth_runs) + " s")  # fmt: skip
@@ -155,6 +171,7 @@ def main(argv=None) -> int:
             python=sys.version.split()[0],
             numpy=np.__version__,
             frames=args.frames,
+            fps=args.fps,
             total_s=total_s,
             butterworth_s=butterworth_s,
             ratio=total_s / butterworth_s,
@@ -165,7 +182,7 @@ def main(argv=None) -> int:
             read_path=summary["read_path"],
         )
         if args.memory_frames:
-            obj, _ = import_take(bpy, joined_take(args.memory_frames), work)
+            obj, _ = import_take(bpy, joined_take(args.memory_frames, args.fps), work)
             rss_before = reset_peak_rss()
             tracemalloc.start()
             big = denoise_armature(obj, keep_original=False)

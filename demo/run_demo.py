@@ -10,6 +10,9 @@
 4. The RMSE against the clean take is printed (from Blender's evaluated pose, and again from the
    exported file read back), and ``out/02_01_before_after.png`` shows before/after F-curves and
    joint trajectories.
+5. The same take at 30 fps (every fourth frame, as a 30 fps capture samples it, with its own 1 cm
+   of jitter): the operator cleans it at the scene's rate, and the clean take at 30 fps, with
+   nothing to remove, is left as it was.
 """
 
 from __future__ import annotations
@@ -108,6 +111,37 @@ def picture(truth, noisy, cleaned, curves, gaps, fps, path: Path) -> None:
     plt.close(fig)
 
 
+def denoise_imported(bpy, path: Path) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Import a BVH (the scene takes its rate), run the operator: (joints before, after, summary)."""
+    bpy.ops.import_anim.bvh(filepath=str(path), update_scene_fps=True, update_scene_duration=True)
+    obj = bpy.context.object
+    frames = np.arange(1, read_bvh(path).n_frames + 1)
+    before = joint_positions(bpy, obj, frames)
+    if bpy.ops.anim.eld_denoise("EXEC_DEFAULT", True) != {"FINISHED"}:
+        raise RuntimeError(f"denoise failed on {path.name}")
+    return before, joint_positions(bpy, obj, frames), json.loads(obj.eld_last_summary)
+
+
+def at_30_fps(bpy, plain: Path) -> dict:
+    """The same take at 30 fps: noisy and cleaned RMSE, and how much the clean take changes."""
+    case = rigged_case(plain, JITTER, seed=SEED, fps=30.0)
+    noisy_path, clean_path = OUT / "02_01_30fps_noisy.bvh", OUT / "02_01_30fps_clean.bvh"
+    write_bvh(case.noisy, noisy_path)
+    write_bvh(case.clean, clean_path)
+    noisy, cleaned, summary = denoise_imported(bpy, noisy_path)
+    clean_before, clean_after, clean_summary = denoise_imported(bpy, clean_path)
+    return dict(
+        frames=len(noisy),
+        fps=summary["fps"],
+        noisy=rmse_cm(noisy, case.truth),
+        cleaned=rmse_cm(cleaned, case.truth),
+        accel=(accel_error(noisy, case.truth, 30.0), accel_error(cleaned, case.truth, 30.0)),
+        clean_change=rmse_cm(clean_after, clean_before),
+        clean_jitter=clean_summary["jitter_cm"],
+        seconds=summary["seconds"],
+    )
+
+
 def main() -> int:
     OUT.mkdir(exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="eld_demo_"))
@@ -145,6 +179,7 @@ def main() -> int:
         cleaned_curve = np.rad2deg(curve_values(bpy, obj, THIGH_PATH, 0, frames))
         cleaned_path = OUT / "02_01_cleaned.bvh"
         bpy.ops.export_anim.bvh(filepath=str(cleaned_path), frame_start=1, frame_end=n_frames)
+        slow = at_30_fps(bpy, plain)
     finally:
         shutil.rmtree(user, ignore_errors=True)
 
@@ -167,7 +202,16 @@ def main() -> int:
             f"{label:24s} {rmse_cm(pos, truth):8.3f} {masked_rmse_cm(pos, truth, lost):17.3f} "
             f"{ble_cm(pos, truth):7.3f} {accel_error(pos, truth, fps):11.1f}"
         )
-    print(f"wrote {noisy_path}, {cleaned_path}, {OUT / '02_01_before_after.png'}")
+    print(
+        f"the same take at {slow['fps']:.0f} fps ({slow['frames']} frames, 1 cm jitter, {slow['seconds']:.2f} s): "
+        f"RMSE noisy {slow['noisy']:.3f} -> cleaned {slow['cleaned']:.3f} cm, "
+        f"accel {slow['accel'][0]:.1f} -> {slow['accel'][1]:.1f} m/s2"
+    )
+    print(
+        f"the clean take at {slow['fps']:.0f} fps (jitter estimated {slow['clean_jitter']:.3f} cm): "
+        f"changed by {slow['clean_change']:.4f} cm RMS (nothing to remove, motion kept)"
+    )
+    print(f"wrote {noisy_path}, {cleaned_path}, {OUT / '02_01_before_after.png'}, and the 30 fps takes beside")
     return 0
 
 
