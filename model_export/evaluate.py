@@ -111,8 +111,19 @@ def decimation(fps: float) -> int | None:
 
 
 def positions_at_rate(positions: np.ndarray, fps: float) -> np.ndarray:
+    """A 120 fps take's joints at ``fps`` (exactly every k-th frame where k is whole)."""
+    return resample(positions, SOURCE_FPS, fps)
+
+
+def motion_at_rate(motion: Motion, fps: float) -> Motion:
+    """A 120 fps take at a rate that divides 120: every k-th frame (Euler channels are not
+    interpolated across their wraps)."""
+    if fps == SOURCE_FPS:
+        return motion
     k = decimation(fps)
-    return positions[::k].copy() if k else resample(positions, SOURCE_FPS, fps)
+    if k is None:
+        raise ValueError(f"the rigged path runs at rates that divide {SOURCE_FPS:g} fps, not {fps:g}")
+    return Motion(motion.skeleton, motion.channels[::k].copy(), motion.frame_time_s * k, motion.source)
 
 
 def corrupt(positions: np.ndarray, protocol: Protocol, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -147,12 +158,7 @@ class RiggedCase:
 def rigged_case(
     path: str | os.PathLike, protocol: Protocol, seed: int | None = None, fps: float = SOURCE_FPS
 ) -> RiggedCase:
-    clean = read_bvh(path).frames(CMU_LEAD_IN_FRAMES)
-    if fps != SOURCE_FPS:  # every k-th frame: Euler channels are not interpolated across their wraps
-        k = decimation(fps)
-        if k is None:
-            raise ValueError(f"the rigged path runs at rates that divide {SOURCE_FPS:g} fps, not {fps:g}")
-        clean = Motion(clean.skeleton, clean.channels[::k].copy(), clean.frame_time_s * k, clean.source)
+    clean = motion_at_rate(read_bvh(path).frames(CMU_LEAD_IN_FRAMES), fps)
     truth = motion_model_positions(clean)
     seed = take_seed(Path(path).name, protocol) if seed is None else seed
     noisy, missing = corrupt(truth, protocol, seed)
@@ -611,4 +617,14 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-__all__ = ["PROTOCOLS", "RATES", "Protocol", "corrupt", "evaluate", "main", "positions_at_rate", "tune"]
+__all__ = [
+    "PROTOCOLS",
+    "RATES",
+    "Protocol",
+    "corrupt",
+    "evaluate",
+    "main",
+    "motion_at_rate",
+    "positions_at_rate",
+    "tune",
+]

@@ -33,6 +33,19 @@ JITTER_GATE_CM = 0.18
 JITTER_GATE_WIDTH_CM = 0.1
 
 
+def column_medians(values: npt.NDArray) -> npt.NDArray[np.float64]:
+    """(columns,) the median of each column's finite values, NaN for a column with none. Columns
+    seen throughout take one plain median (nanmedian is much slower); the rest loop over columns."""
+    seen = np.isfinite(values)
+    out = np.full(values.shape[1], np.nan)
+    full = seen.all(axis=0)
+    if len(values) and full.any():
+        out[full] = np.median(values[:, full], axis=0)
+    for j in np.flatnonzero(~full & seen.any(axis=0)):
+        out[j] = np.median(values[seen[:, j], j])
+    return out
+
+
 def detect_spikes(
     joint_positions: npt.NDArray,  # (frames, joints, 3), NaN where missing
     threshold: float = SPIKE_THRESHOLD,
@@ -51,17 +64,8 @@ def detect_spikes(
         return spikes
     second = joint_positions[2:] - 2 * joint_positions[1:-1] + joint_positions[:-2]  # row r: frame r + 1
     size = lengths(second)
-    seen = np.isfinite(size)
-    median = np.zeros(n_joints)
-    spread = np.zeros(n_joints)
-    full = seen.all(axis=0)  # joints seen throughout: plain medians (nanmedian is much slower)
-    if full.any():
-        median[full] = np.median(size[:, full], axis=0)
-        spread[full] = 1.4826 * np.median(np.abs(size[:, full] - median[full]), axis=0)
-    for j in np.flatnonzero(~full & seen.any(axis=0)):  # joints missing in some frames
-        values = size[seen[:, j], j]
-        median[j] = np.median(values)
-        spread[j] = 1.4826 * np.median(np.abs(values - median[j]))
+    median = np.nan_to_num(column_medians(size))
+    spread = 1.4826 * np.nan_to_num(column_medians(np.abs(size - median)))
     floor = np.maximum(spread, 1e-9)
     middle = size[1:-1]  # frames 2 .. n - 3, with a neighbour row on each side
     standing_out = (middle - median) / floor > threshold
@@ -83,14 +87,7 @@ def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDA
     k = JITTER_DIFFERENCE_ORDER
     differences = np.diff(np.asarray(joint_positions, dtype=np.float64), n=k, axis=0)
     squared = np.sum(differences**2, axis=-1)  # (frames - k, joints), NaN next to missing frames
-    seen = np.isfinite(squared)
-    middle = np.full(squared.shape[1], np.nan)
-    full = seen.all(axis=0)
-    if len(squared) and full.any():  # joints seen throughout: one median over them all
-        middle[full] = np.median(squared[:, full], axis=0)
-    for j in np.flatnonzero(~full & seen.any(axis=0)):  # loops over joints with missing frames
-        middle[j] = np.median(squared[seen[:, j], j])
-    return np.sqrt(middle / (comb(2 * k, k) * 2.366)) * cm_per_unit
+    return np.sqrt(column_medians(squared) / (comb(2 * k, k) * 2.366)) * cm_per_unit
 
 
 def jitter_gate(jitter_per_joint_cm: npt.NDArray, fps: float) -> float:

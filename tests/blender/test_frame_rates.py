@@ -13,19 +13,13 @@ from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.jointset import motion_model_positions
 from eld_blender.core.metrics import rmse_cm
-from eld_blender.core.skeleton import Motion
 from eld_blender.inference import load_model
-from model_export.evaluate import PROTOCOLS, clean_rigged, rigged_case
+from model_export.evaluate import PROTOCOLS, clean_rigged, motion_at_rate, rigged_case
 
 from .takes import REPO, fcurves, import_bvh, import_motion, keys_snapshot, model_positions_in_blender, same_keys
 
 JITTER = next(p for p in PROTOCOLS if p.name == "jitter1cm")
 TAKE = "02_05.bvh.gz"  # boxing: the fastest motion of the test subjects, 371 frames at 24 fps
-
-
-def _at_rate(motion: Motion, fps: float) -> Motion:
-    k = int(round(motion.fps / fps))
-    return Motion(motion.skeleton, motion.channels[::k].copy(), motion.frame_time_s * k, motion.source)
 
 
 def _summary(obj) -> dict:
@@ -56,7 +50,7 @@ def test_a_jittered_take_at_a_low_rate_is_cleaned_at_its_rate(blender, cmu_dir, 
 def test_a_clean_take_is_left_as_it_was_and_a_cleaned_one_is_not_cleaned_again(blender, cmu_dir, tmp_path, fps):
     """Do no harm: a clean capture changes by at most 0.05 cm RMS; cleaning a cleaned take changes it
     by at most 0.05 cm at 60 fps and up, 0.1 cm below (measured at 30 fps: 0.075; docs/RESULTS.md)."""
-    clean = _at_rate(read_bvh(cmu_dir / TAKE).frames(CMU_LEAD_IN_FRAMES), fps)
+    clean = motion_at_rate(read_bvh(cmu_dir / TAKE).frames(CMU_LEAD_IN_FRAMES), fps)
     obj = import_motion(clean, tmp_path, "clean")
     frames = np.arange(1, clean.n_frames + 1)
     before = model_positions_in_blender(obj, frames)

@@ -98,14 +98,14 @@ def test_a_clean_take_keeps_its_motion_and_a_cleaned_take_is_not_cleaned_again(c
     time changes by at most 0.05 cm at 60 fps and up, and below 60 fps (where the target is not met:
     docs/RESULTS.md, "Do no harm": a fast dance at 30 fps moves by half as much again) by less than
     the first cleanup changed it."""
-    from model_export.evaluate import glitches_at_rate
+    from model_export.evaluate import glitches_at_rate, motion_at_rate
 
     model = load_model("eld")
     step = 120 // fps
     for name in DO_NO_HARM_TAKES:
         clean = read_bvh(cmu_dir / name).frames(CMU_LEAD_IN_FRAMES)
         clean = clean.frames(0, 1200 * step)  # at most 10 s
-        motion = type(clean)(clean.skeleton, clean.channels[::step].copy(), clean.frame_time_s * step, clean.source)
+        motion = motion_at_rate(clean, float(fps))
         translations, rotations = local_transforms(motion)
         resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
         kept = clean_take(motion.skeleton, rotations, translations, resolved, model, fps=motion.fps)
