@@ -19,6 +19,7 @@ from eld_blender.core.corruption import (
     gap_mask,
     random_occlusion_mask,
 )
+from eld_blender.core.geometry import project_bone_lengths
 from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from eld_blender.core.normalize import ModelSpace, bone_lengths
 from eld_blender.core.pipeline import PipelineSettings, window_inputs
@@ -42,25 +43,25 @@ MIRROR = np.array(
 
 
 @dataclass
-class Take:
+class TrainingTake:
     name: str
     subject: str
     motion_type: str
     positions: npt.NDArray[np.float64]  # (frames, 22, 3) cm, Y up
 
 
-def load_split(data_dir: str, subjects: tuple[str, ...], limit: int | None = None) -> list[Take]:
+def load_split(data_dir: str, subjects: tuple[str, ...], limit: int | None = None) -> list[TrainingTake]:
     takes = []
     for entry in read_index(data_dir):
         if entry.subject in subjects:
             positions, _ = take_model_positions(entry.path)
-            takes.append(Take(entry.path.rsplit("/", 1)[-1], entry.subject, entry.motion_type, positions))
+            takes.append(TrainingTake(entry.path.rsplit("/", 1)[-1], entry.subject, entry.motion_type, positions))
             if limit and len(takes) >= limit:
                 break
     return takes
 
 
-def reference_bone_lengths(takes: list[Take]) -> npt.NDArray[np.float64]:
+def reference_bone_lengths(takes: list[TrainingTake]) -> npt.NDArray[np.float64]:
     return bone_lengths(takes[0].positions[:1])[0]
 
 
@@ -87,7 +88,7 @@ def _rescale_bones(positions: npt.NDArray, factors: npt.NDArray) -> npt.NDArray:
 
 
 def sample_window(
-    take: Take, start: int, window: int, aug: Augment, rng: np.random.Generator, source_fps: float = 120.0
+    take: TrainingTake, start: int, window: int, aug: Augment, rng: np.random.Generator, source_fps: float = 120.0
 ) -> tuple[npt.NDArray, float]:
     """A clean window (window, 22, 3) from about ``start``, augmented, and the rate it is captured at.
 
@@ -114,20 +115,21 @@ def sample_window(
     return crop, source_fps * speed / step
 
 
-def corrupt(
-    clean: npt.NDArray, rng: np.random.Generator, low_jitter: float = 0.0
+def training_corruption(
+    clean: npt.NDArray, rng: np.random.Generator, rigid: float = 0.0
 ) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
     """A training corruption: jitter (SNR 1-30 dB or 0-4 cm), gaps, occlusions, spikes. NaN marks missing.
-    A ``low_jitter`` share of the windows get 0.1-1.5 cm jitter (log-uniform) instead."""
+    In a ``rigid`` share of the windows the jitter is in the bone rotations, as a solver leaves it in
+    a rig: each joint put back at its bone's length from its (already moved) parent."""
     n_frames, n_joints = clean.shape[:2]
     noisy = clean
     kind = rng.random()
-    if low_jitter and rng.random() < low_jitter:
-        noisy = add_jitter_cm(noisy, float(np.exp(rng.uniform(np.log(0.1), np.log(1.5)))), rng)
-    elif kind < 0.5:
+    if kind < 0.5:
         noisy, _ = add_jitter_snr(noisy, rng.uniform(1.0, 30.0), rng)
     elif kind < 0.9:
         noisy = add_jitter_cm(noisy, rng.uniform(0.0, 4.0), rng)
+    if rigid and rng.random() < rigid:
+        noisy = project_bone_lengths(noisy, bone_lengths(clean[:1])[0], sweeps=0)
     missing = np.zeros((n_frames, n_joints), dtype=bool)
     if rng.random() < 0.5:
         joint = LEFT_KNEE if rng.random() < 0.5 else int(rng.integers(1, n_joints))
@@ -162,7 +164,7 @@ def make_example(
     return inputs[0], target.astype(np.float32)
 
 
-def epoch_windows(takes: list[Take], window: int, hop: int, rng: np.random.Generator) -> list[tuple[int, int]]:
+def epoch_windows(takes: list[TrainingTake], window: int, hop: int, rng: np.random.Generator) -> list[tuple[int, int]]:
     """(take index, start) pairs covering every take with a random phase, shuffled."""
     pairs = []
     for i, take in enumerate(takes):

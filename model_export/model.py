@@ -63,29 +63,20 @@ class ELDConfig:
     # Savitzky-Golay, and keep peaks that a Gaussian of the same width flattens.
     linear_scales: tuple[float, ...] = ()
     quadratic_scales: tuple[float, ...] = ()
-    # The encoder sees the residuals of these tracks too (False: of the plain Gaussians only; the
-    # local fits are then choices for the mix alone).
-    fit_residual_inputs: bool = True
     # The mix's logits are multiplied by this. Adam moves each weight by about its learning rate a
     # step, whatever the gradient, so a gain lets the choice among many tracks be learned faster:
     # with 12 tracks and a gain of 1 the mix stayed near uniform (every width in every cell).
     mix_gain: float = 1.0
-    # One more track for the mix, last: the gap-filled input itself, so that clean input can be
-    # passed through unsmoothed. Its residual is zero, so the encoder does not see it.
-    identity_track: bool = False
     bra_hidden: int = 512  # bra only: GRU width
 
     @property
     def n_tracks(self) -> int:
-        smoothed = len(self.smoothing_scales) + len(self.linear_scales) + len(self.quadratic_scales)
-        return smoothed + (1 if self.identity_track and smoothed else 0)
+        return len(self.smoothing_scales) + len(self.linear_scales) + len(self.quadratic_scales)
 
     @property
     def n_residual_inputs(self) -> int:
-        """How many tracks' residuals the encoder sees beside the pose."""
-        if not self.fit_residual_inputs:
-            return len(self.smoothing_scales)
-        return self.n_tracks - (1 if self.identity_track and self.n_tracks else 0)
+        """How many tracks' residuals the encoder sees beside the pose: every track's."""
+        return self.n_tracks
 
     @property
     def n_inputs(self) -> int:
@@ -191,14 +182,13 @@ class GaussianBank(nn.Module):
         frames: int,
         linear_scales: tuple[float, ...] = (),
         quadratic_scales: tuple[float, ...] = (),
-        identity: bool = False,
     ):
         super().__init__()
         self.tracks = tuple(
             (float(sigma), degree)
             for degree, widths in enumerate((scales, linear_scales, quadratic_scales))
             for sigma in widths
-        ) + (((0.0, 0),) if identity else ())
+        )
         # the plain Gaussians all have the taps of the widest one, as the bank always had
         self.radius = int(round(3 * max(scales or linear_scales or quadratic_scales)))
         self.channels, self.n_scales, self.frames = channels, len(self.tracks), frames
@@ -206,8 +196,6 @@ class GaussianBank(nn.Module):
 
     def track_matrix(self, sigma: float, degree: int, frames: int) -> torch.Tensor:
         """(frames, frames): row t holds the weights of the track's output at frame t."""
-        if sigma == 0.0:  # the identity track
-            return torch.eye(frames, dtype=torch.float64)
         radius = self.radius if degree == 0 else int(round(3 * sigma))
         offsets = torch.arange(-radius, radius + 1, dtype=torch.float64)
         kernel = torch.exp(-0.5 * (offsets / sigma) ** 2)
@@ -250,7 +238,6 @@ class ELD(nn.Module):
                 cfg.window,
                 cfg.linear_scales,
                 cfg.quadratic_scales,
-                identity=cfg.identity_track,
             )
             if cfg.n_tracks
             else None
@@ -305,9 +292,8 @@ def build(cfg: ELDConfig) -> ELD:
 
 
 def load_weights(model: ELD, state_dict: dict) -> None:
-    """Load trained weights; checkpoints from before the bank was a matrix also saved its fixed
-    convolution kernels (``bank.weight``), which hold nothing trained and are dropped."""
-    model.load_state_dict({k: v for k, v in state_dict.items() if k != "bank.weight"})
+    """Load trained weights (strict: a checkpoint of another shape is refused)."""
+    model.load_state_dict(state_dict)
 
 
 __all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "build", "load_weights"]

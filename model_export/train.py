@@ -25,12 +25,12 @@ from eld_blender.core.pipeline import PipelineSettings
 from .data import (
     SPLIT,
     Augment,
-    corrupt,
     epoch_windows,
     load_split,
     make_example,
     reference_bone_lengths,
     sample_window,
+    training_corruption,
 )
 from .model import CONFIGS, ELDConfig, build, load_weights
 
@@ -49,18 +49,12 @@ DEFAULTS = dict(
     ablate="",  # comma-separated changes to undo from the config, for ablations: see ABLATIONS
     init="",  # a checkpoint of the same config to start from (fine-tuning); "" trains from scratch
     relative_floor_cm=2.0,  # the relative loss's floor (see RELATIVE_FLOOR); smaller weighs small jitter more
-    fast_motion=0.0,  # the augmentation's fastest playback (Augment.fast); 0: the config's own
-    fast_share=0.5,  # the share of windows played fast (Augment.fast_share), with --fast-motion
-    low_jitter=-1.0,  # the share of windows with 0.1-1.5 cm jitter (data.corrupt); -1: the config's own
 )
-# Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings
-# (and a trial not shipped, identity_track, switched on).
+# Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
 ABLATIONS = {
     "no_bank": lambda cfg, ch: (replace(cfg, smoothing_scales=(), linear_scales=(), quadratic_scales=()), ch),
     "plain_bank": lambda cfg, ch: (replace(cfg, linear_scales=(), quadratic_scales=()), ch),
     "no_mix_gain": lambda cfg, ch: (replace(cfg, mix_gain=1.0), ch),
-    "identity_track": lambda cfg, ch: (replace(cfg, identity_track=True), ch),  # a trial, not an undo
-    "plain_residuals": lambda cfg, ch: (replace(cfg, fit_residual_inputs=False), ch),  # the encoder sees 5 tracks
     "no_heading": lambda cfg, ch: (cfg, dict(ch, heading=False)),
     "no_augment": lambda cfg, ch: (cfg, dict(ch, augment=Augment())),
     "no_relative": lambda cfg, ch: (cfg, dict(ch, relative_loss=False)),
@@ -69,6 +63,7 @@ ABLATIONS = {
     "zero_fill": lambda cfg, ch: (cfg, dict(ch, fill="zero")),
     "world_fill": lambda cfg, ch: (cfg, dict(ch, fill="interpolate")),  # gaps filled in world space
     "no_root_track": lambda cfg, ch: (cfg, dict(ch, root_track=False)),
+    "no_rigid": lambda cfg, ch: (cfg, dict(ch, rigid=0.0)),
 }
 # Per-config training choices beyond the model itself. The paper's settings (and the BRA comparator,
 # trained like it) use none of our changes.
@@ -82,17 +77,16 @@ PAPER_TRAINING = dict(
     relative_loss=False,
     cosine=False,
     root_track=False,
-    low_jitter=0.0,
+    rigid=0.0,
 )
 TRAINING = {
     "eld_paper": PAPER_TRAINING,
     "eld": dict(
-        # gaps filled in each joint's offset from its parent (retrained for it): validation
-        # occlusions on running 0.94 -> 0.52 cm, 60-frame knee gaps on running 2.43 -> 0.88 cm
+        # gaps filled in each joint's offset from its parent (docs/RESULTS.md, "Gaps filled along the chain")
         fill="chain",
         heading=True,
-        # a quarter of the windows up to 3x faster: better in all 27 validation cells than without;
-        # captured at 22 to 250 fps, the model told the rate (rate_input)
+        # a quarter of the windows up to 3x faster; captured at 22 to 250 fps, the model told the
+        # rate (rate_input): docs/RESULTS.md, "Fast-motion augmentation" and "Frame rates"
         augment=Augment(mirror=True, bone_scale=0.1, speed=0.2, fast=3.0, fast_share=0.25, rates=(22.0, 250.0)),
         dropout=0.1,
         epochs=20,
@@ -100,7 +94,8 @@ TRAINING = {
         relative_loss=True,
         cosine=True,
         root_track=True,
-        low_jitter=0.0,
+        # a third of the windows with their jitter in the bone rotations, as a rig's channels carry it
+        rigid=1 / 3,
     ),
     "bra": PAPER_TRAINING,
 }
@@ -141,14 +136,14 @@ def loss_terms(
     return position.mean(), bone.mean()
 
 
-def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None, low_jitter=0.0):
+def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None, rigid=0.0):
     pairs = epoch_windows(takes, settings.window, hop, rng)
     for i in range(0, len(pairs), batch_size):
         xs, ys = [], []
         for k, (take_index, start) in enumerate(pairs[i : i + batch_size]):
             local = rng if fixed_corruption_seed is None else np.random.default_rng(fixed_corruption_seed + i + k)
             clean, fps = sample_window(takes[take_index], start, settings.window, aug, local)
-            noisy, missing = corrupt(clean, local, low_jitter)
+            noisy, missing = training_corruption(clean, local, rigid)
             x, y = make_example(clean, noisy, missing, settings, reference, fps)
             xs.append(x)
             ys.append(y)
@@ -175,24 +170,21 @@ def evaluate_loss(model, takes, settings, reference, hop, parents, rates=()) -> 
     return total / max(1, windows), rmse_cm
 
 
-def train(args: argparse.Namespace) -> dict:
-    torch.manual_seed(args.seed)
-    torch.set_num_threads(args.threads)
-    rng = np.random.default_rng(args.seed)
+def _configured(args: argparse.Namespace) -> tuple[ELDConfig, dict]:
+    """The model config and training choices of ``--config``, with the ablations undone."""
     choices = TRAINING[args.config]
     cfg: ELDConfig = CONFIGS[args.config]
     if choices["dropout"] is not None:
         cfg = replace(cfg, dropout=choices["dropout"])
     for name in filter(None, args.ablate.split(",")):
         cfg, choices = ABLATIONS[name](cfg, choices)
-    if args.low_jitter >= 0:
-        choices = dict(choices, low_jitter=args.low_jitter)
-    if args.fast_motion:
-        augment = replace(choices["augment"], fast=args.fast_motion, fast_share=args.fast_share)
-        choices = dict(choices, augment=augment)
-    limit = 2 if args.smoke else None
+    return cfg, choices
+
+
+def _data(args: argparse.Namespace, cfg: ELDConfig, choices: dict):
+    """(train takes, validation takes, reference bone lengths, the pipeline settings)."""
     t0 = time.time()
-    train_takes = load_split(args.data_dir, SPLIT["train"], limit=limit)
+    train_takes = load_split(args.data_dir, SPLIT["train"], limit=2 if args.smoke else None)
     val_takes = load_split(args.data_dir, SPLIT["val"], limit=1 if args.smoke else None)
     reference = reference_bone_lengths(train_takes)
     settings = PipelineSettings(
@@ -210,6 +202,10 @@ def train(args: argparse.Namespace) -> dict:
         f"data loaded in {time.time() - t0:.1f} s",
         flush=True,
     )
+    return train_takes, val_takes, reference, settings
+
+
+def _model(args: argparse.Namespace, cfg: ELDConfig):
     model = build(cfg)
     if args.init:
         start_from = torch.load(args.init, map_location="cpu", weights_only=False)
@@ -218,6 +214,36 @@ def train(args: argparse.Namespace) -> dict:
         load_weights(model, start_from["state_dict"])
         print(f"starting from {args.init}", flush=True)
     print(f"parameters: {sum(p.numel() for p in model.parameters()):,}", flush=True)
+    return model
+
+
+def _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, smoke: bool) -> list[float]:
+    """One pass over the training windows; the losses of its steps."""
+    losses = []
+    for step, (x, y) in enumerate(epoch_batches):
+        if smoke and step >= 3:
+            break
+        position, bone = loss_terms(model(x), y, parents, x if choices["relative_loss"] else None, floor)
+        loss = POSITION_WEIGHT * position + BONE_WEIGHT * bone
+        optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        optimizer.step()
+        if scheduler is not None:
+            scheduler.step()
+        losses.append(float(loss.detach()))
+    return losses
+
+
+def train(args: argparse.Namespace) -> dict:
+    """Train ``--config`` on the training subjects; the checkpoint keeps the best validation epoch."""
+    torch.manual_seed(args.seed)
+    torch.set_num_threads(args.threads)
+    rng = np.random.default_rng(args.seed)
+    t0 = time.time()
+    cfg, choices = _configured(args)
+    train_takes, val_takes, reference, settings = _data(args, cfg, choices)
+    model = _model(args, cfg)
     floor = (args.relative_floor_cm / settings.coordinate_scale_cm) ** 2
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
     parents = torch.as_tensor(MODEL_PARENTS)
@@ -233,22 +259,10 @@ def train(args: argparse.Namespace) -> dict:
     history, best = [], None
     for epoch in range(1, epochs + 1):
         start = time.time()
-        losses = []
         epoch_batches = batches(
-            train_takes, settings, reference, choices["augment"], rng, batch_size, hop, None, choices["low_jitter"]
+            train_takes, settings, reference, choices["augment"], rng, batch_size, hop, None, choices["rigid"]
         )
-        for step, (x, y) in enumerate(epoch_batches):
-            if args.smoke and step >= 3:
-                break
-            position, bone = loss_terms(model(x), y, parents, x if choices["relative_loss"] else None, floor)
-            loss = POSITION_WEIGHT * position + BONE_WEIGHT * bone
-            optimizer.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            optimizer.step()
-            if scheduler is not None:
-                scheduler.step()
-            losses.append(float(loss.detach()))
+        losses = _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, args.smoke)
         seconds = time.time() - start
         val_loss, val_rmse = evaluate_loss(
             model, val_takes, settings, reference, 120, parents, choices["augment"].rates
@@ -272,7 +286,7 @@ def train(args: argparse.Namespace) -> dict:
         "pipeline": asdict(settings),
         "subjects": {k: list(v) for k, v in SPLIT.items()},
         "training": dict(
-            vars(args), augment=asdict(choices["augment"]), low_jitter=choices["low_jitter"], best_epoch=best["epoch"]
+            vars(args), augment=asdict(choices["augment"]), rigid=choices["rigid"], best_epoch=best["epoch"]
         ),
         "history": history,
         "version": VERSION,

@@ -4,34 +4,41 @@ import numpy as np
 import pytest
 
 from eld_blender.core.cmu import take_model_positions
-from model_export.data import Augment, Take, corrupt, sample_window
+from eld_blender.core.jointset import MODEL_PARENTS
+from eld_blender.core.normalize import bone_lengths
+from model_export.data import Augment, TrainingTake, sample_window, training_corruption
 
 
-def test_low_jitter_windows_get_0_1_to_1_5_cm_and_the_default_stream_is_unchanged(cmu_dir):
+def test_rigid_windows_keep_every_bone_length_and_the_default_stream_is_unchanged(cmu_dir):
+    """A rigid window's jitter is in the bone rotations: every seen bone keeps its length while the
+    joints still move by about the jitter; without the share, the corruption stream is the old one."""
     clean = take_model_positions(cmu_dir / "09_01.bvh")[0][:120]
-    sigmas = []
+    rest = bone_lengths(clean[:1])[0]
+    kept, moved = [], 0
     for seed in range(40):
-        noisy, missing = corrupt(clean, np.random.default_rng(seed), low_jitter=1.0)
-        offsets = (noisy - clean)[~missing]
-        sigmas.append(1.4826 * np.median(np.abs(offsets)))  # robust to the occasional spike
-        a = corrupt(clean, np.random.default_rng(seed))
-        b = corrupt(clean, np.random.default_rng(seed), low_jitter=0.0)
+        noisy, missing = training_corruption(clean, np.random.default_rng(seed), rigid=1.0)
+        seen = ~(missing | missing[:, MODEL_PARENTS])[:, 1:]
+        error = np.abs(bone_lengths(noisy)[:, 1:] - rest[1:])[seen]
+        kept.append(np.mean(error < 1e-6))  # spikes come after, off their bones
+        moved += bool(np.nanmax(np.abs(noisy - clean)) > 0.05)
+        a = training_corruption(clean, np.random.default_rng(seed))
+        b = training_corruption(clean, np.random.default_rng(seed), rigid=0.0)
         np.testing.assert_array_equal(a[0], b[0])  # older models' training stays reproducible
-    assert 0.08 < min(sigmas) and max(sigmas) < 1.7
-    assert np.median(sigmas) < 0.6  # log-uniform over 0.1-1.5 cm: median about 0.39 cm
+    assert min(kept) > 0.98 and np.median(kept) == 1.0
+    assert moved >= 30  # jitter in nine windows of ten
 
 
 def test_training_windows_are_the_take_as_captured_at_their_rate(cmu_dir):
     """A window at 30 fps is every fourth frame of the 120 fps take (nothing smoothed between), the
     rates spread log-uniformly, and a take too short for a low rate is sampled faster until it fits."""
     positions = take_model_positions(cmu_dir / "02_05.bvh.gz")[0]
-    take = Take("02_05", "02", "boxing", positions)
+    take = TrainingTake("02_05", "02", "boxing", positions)
     window, fps = sample_window(take, 100, 120, Augment(rates=(30.0, 30.0)), np.random.default_rng(0))
     assert fps == pytest.approx(30.0)
     np.testing.assert_allclose(window, positions[100 : 100 + 4 * 120 : 4], atol=1e-9)
     rates = [sample_window(take, 0, 120, Augment(rates=(22.0, 250.0)), np.random.default_rng(s))[1] for s in range(200)]
     assert 22.0 <= min(rates) < 30.0 and 200.0 < max(rates) <= 250.0
     assert 0.25 < np.mean(np.array(rates) < 50.0) < 0.45  # log-uniform: a third of the windows below 50 fps
-    short = Take("09_01", "09", "running/jumping", take_model_positions(cmu_dir / "09_01.bvh")[0])
+    short = TrainingTake("09_01", "09", "running/jumping", take_model_positions(cmu_dir / "09_01.bvh")[0])
     window, fps = sample_window(short, 0, 120, Augment(rates=(24.0, 24.0)), np.random.default_rng(0))
     assert window.shape == (120, 22, 3) and fps == pytest.approx(120.0 * 119 / (len(short.positions) - 1))

@@ -1,7 +1,5 @@
 """The torch ELD: the paper's architecture as `eld_paper`, and our reading of its LSTNet."""
 
-from dataclasses import replace
-
 import torch
 
 from model_export.model import CONFIGS, ELDConfig, GaussianBank, LSTNet, build
@@ -116,19 +114,16 @@ def test_local_fit_tracks_follow_straight_lines_and_parabolas_to_the_window_ends
 
 
 def test_the_default_model_mixes_every_track_and_its_encoder_sees_every_residual():
-    """The encoder sees every track's residual (12 x 66 inputs beside the pose, the mask and the rate; with
-    ``fit_residual_inputs`` off, the plain Gaussians' only); the mix chooses among all 12 tracks,
-    its logits scaled by the gain."""
+    """The encoder sees every track's residual (12 x 66 inputs beside the pose, the mask and the rate);
+    the mix chooses among all 12 tracks, its logits scaled by the gain."""
     cfg = CONFIGS["eld"]
     model = build(cfg).eval()
     first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
     assert first.in_features == 3 * 22 + 22 + 1 + cfg.n_tracks * 66
     last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
     assert last.out_features == 66 + cfg.n_tracks * 22
-    narrow = build(replace(cfg, fit_residual_inputs=False)).eval()
-    assert next(m for m in narrow.encoder if isinstance(m, torch.nn.Linear)).in_features == 89 + 5 * 66
     x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
-    assert model(x).shape == narrow(x).shape == (2, cfg.window, 66)
+    assert model(x).shape == (2, cfg.window, 66)
     # the gain scales the logits: with the decoder's mix outputs set to one track's logit, the mix
     # takes that track (softmax(10 x 1) over 12 puts 99.9% on it) and the output is that track
     assert cfg.mix_gain == 10.0
@@ -139,21 +134,3 @@ def test_the_default_model_mixes_every_track_and_its_encoder_sees_every_residual
         last.bias[66 + chosen * 22 : 66 + (chosen + 1) * 22] = 1.0
         track = model.bank(x[..., :66])[:, :, chosen]
     torch.testing.assert_close(model(x), track, atol=2e-3 * track.abs().max().item(), rtol=0)
-
-
-def test_the_identity_track_passes_the_input_through():
-    """``identity_track`` (tried, not shipped) adds the gap-filled input itself as the mix's last
-    track; its residual is zero, so the encoder's inputs stay those of the 12 smoothed tracks."""
-    cfg = replace(CONFIGS["eld"], identity_track=True)
-    model = build(cfg).eval()
-    assert cfg.n_tracks == 13 and cfg.n_residual_inputs == 12
-    first = next(m for m in model.encoder if isinstance(m, torch.nn.Linear))
-    assert first.in_features == 3 * 22 + 22 + 1 + 12 * 66
-    last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
-    x = torch.randn(2, cfg.window, cfg.n_inputs) * 0.3
-    with torch.no_grad():
-        last.weight.zero_()
-        last.bias.zero_()
-        last.bias[66 + 12 * 22 : 66 + 13 * 22] = 1.0  # the identity track's logits
-        out = model(x)
-    torch.testing.assert_close(out, x[..., :66], atol=2e-3 * x[..., :66].abs().max().item(), rtol=0)
