@@ -141,6 +141,7 @@ def main(argv=None) -> int:
     try:
         obj, import_s = import_take(bpy, joined_take(args.frames, args.fps), work)
         imported = obj.animation_data.action
+        from bl_ext.user_default.eld_blender.core.options import DenoiseOptions
         from bl_ext.user_default.eld_blender.denoise import denoise_armature
         from bl_ext.user_default.eld_blender.inference import load_model
 
@@ -148,7 +149,7 @@ def main(argv=None) -> int:
         runs, butterworth_runs = [], []
         for _ in range(args.repeat):
             use_action(obj, imported.copy())  # the same keys each time
-            runs.append(denoise_armature(obj, keep_original=False))
+            runs.append(denoise_armature(obj, DenoiseOptions(keep_original=False)))
             butterworth_runs.append(butterworth_seconds(bpy, obj, imported.copy()))
         summary = min(runs, key=lambda r: r["seconds"])
         butterworth_s = min(butterworth_runs)
@@ -185,7 +186,7 @@ def main(argv=None) -> int:
             obj, _ = import_take(bpy, joined_take(args.memory_frames, args.fps), work)
             rss_before = reset_peak_rss()
             tracemalloc.start()
-            big = denoise_armature(obj, keep_original=False)
+            big = denoise_armature(obj, DenoiseOptions(keep_original=False))
             _, peak = tracemalloc.get_traced_memory()
             tracemalloc.stop()
             rss_growth = peak_rss_mb() - rss_before

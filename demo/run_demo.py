@@ -32,7 +32,7 @@ from eld_blender.core.cleanup import Z_UP_TO_Y_UP
 from eld_blender.core.corruption import gap_mask
 from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, LEFT_KNEE, MODEL_JOINTS, motion_model_positions
 from eld_blender.core.metrics import accel_error, ble_cm, masked_rmse_cm, rmse_cm
-from model_export.evaluate import PROTOCOLS, rigged_case
+from eld_blender.core.protocols import PROTOCOLS, rigged_case
 from tools.dev_extension import ADDON_MODULE as ADDON
 from tools.dev_extension import install_development_extension
 

@@ -48,9 +48,11 @@ import threading
 import time
 import traceback
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
+
+from .core.options import SHIPPED_MODELS, DenoiseOptions, OptionError, flag_fields
 
 FORMATS = (".bvh", ".fbx", ".blend")
 RECORD_PREFIX = "ELD-BATCH-RECORD "
@@ -144,52 +146,46 @@ def script_arguments(argv: list[str]) -> list[str]:
 
 @dataclass(frozen=True)
 class Options:
-    model: str = "eld"
-    custom_model_path: str = ""
-    strength: float = 1.0
-    frame_range: str = "ACTION"  # ACTION, or START-END
-    fill_gaps: bool = True
-    enforce_bone_lengths: bool = True
-    joint_map: str = "AUTO"
+    """A run's options: the denoise options (``core.options``, whose fields give the flags) and the batch's own."""
+
+    denoise: DenoiseOptions = field(default_factory=DenoiseOptions)
     dry_run: bool = False
     plots: bool = False
-    threads: int = 0
 
-    def denoise_keywords(self) -> dict:
-        start, end = self.custom_range() or (1, 250)
-        return dict(
-            model=self.model,
-            custom_model_path=self.custom_model_path,
-            threads=self.threads,
-            strength=self.strength,
-            frame_range="CUSTOM" if self.custom_range() else "ACTION",
-            frame_start=start,
-            frame_end=end,
-            fill_gaps=self.fill_gaps,
-            enforce_bone_lengths=self.enforce_bone_lengths,
-            joint_map=self.joint_map,
-        )
+    @classmethod
+    def from_dict(cls, values: dict) -> Options:
+        return cls(DenoiseOptions(**values["denoise"]), values["dry_run"], values["plots"])
 
-    def custom_range(self) -> tuple[int, int] | None:
-        if self.frame_range == "ACTION":
-            return None
-        start, end = (int(v) for v in self.frame_range.split("-"))
-        if start > end:
-            raise ValueError(f"the frame range {self.frame_range} ends before it starts")
-        return start, end
+
+def denoise_options_from(args: argparse.Namespace) -> DenoiseOptions:
+    """The denoise options of the parsed flags: a model that is not a shipped name is a file, and
+    ``--frame-range START-END`` a custom range (OptionError says what is wrong)."""
+    from .core.jointmaps import PRESETS
+
+    values = {f.name: getattr(args, f.name) for f in flag_fields()}
+    if values["joint_map"] != "AUTO" and values["joint_map"] not in PRESETS:  # a batch has no stored map
+        raise OptionError(f"unknown --joint-map {values['joint_map']!r}; choose AUTO or one of {', '.join(PRESETS)}")
+    if values["model"] not in SHIPPED_MODELS:
+        values.update(model="CUSTOM", custom_model_path=os.path.abspath(values["model"]))
+    if values["frame_range"] != "ACTION":
+        try:
+            start, end = (int(v) for v in values["frame_range"].split("-"))
+        except ValueError:
+            raise OptionError(
+                f"--frame-range must be ACTION or START-END with START <= END, not {values['frame_range']!r}"
+            ) from None
+        values.update(frame_range="CUSTOM", frame_start=start, frame_end=end)
+    return DenoiseOptions(**values)
 
 
 def _usage_problem(options: Options, output: Path) -> str | None:
     """What is wrong with the options as a whole (checked once, before any file), or None."""
-    from .core.jointmaps import PRESETS
     from .inference import ModelError, load_model
 
-    if options.joint_map != "AUTO" and options.joint_map not in PRESETS:
-        return f"unknown --joint-map {options.joint_map!r}; choose AUTO or one of {', '.join(PRESETS)}"
     if output.exists() and not output.is_dir():
         return f"-o {output} is a file, not a folder"
     try:  # loaded once here (and cached for this process): a bad model fails the run, not every file
-        load_model(options.custom_model_path or options.model)
+        load_model(options.denoise.model_file)
     except ModelError as exc:
         return str(exc)
     return None
@@ -230,14 +226,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="files and folders")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
     p.add_argument("--recursive", action="store_true", help="look into sub-folders of folder inputs")
-    p.add_argument("--model", default="eld", help="eld (default), eld_paper, or a path to an .onnx model")
-    p.add_argument("--strength", type=float, default=1.0, help="0 keeps the original, 1 the cleaned motion")
-    p.add_argument("--frame-range", default="ACTION", help="ACTION (default, every keyed frame) or START-END")
-    p.add_argument("--no-fill-gaps", dest="fill_gaps", action="store_false", help="refuse missing and NaN keys")
-    p.add_argument(
-        "--no-bone-lengths", dest="enforce_bone_lengths", action="store_false", help="do not enforce rest lengths"
-    )
-    p.add_argument("--joint-map", default="AUTO", help="AUTO, cmu_bvh, mixamo, smpl or unreal")
+    for f in flag_fields():  # the denoise options, as core.options defines them
+        meta = f.metadata
+        if isinstance(f.default, bool):
+            p.add_argument(meta["flag"], dest=f.name, action="store_false" if f.default else "store_true",
+                           help=meta["help"])  # fmt: skip
+        else:
+            p.add_argument(meta["flag"], dest=f.name, type=type(f.default), default=f.default, help=meta["help"])
     p.add_argument("--jobs", type=int, default=0, help="files at once, each on one core (default 0: one file per core)")
     p.add_argument("--report", type=Path, help="write the JSON report here")
     p.add_argument("--plots", action="store_true", help="a before/after PNG beside each output")
@@ -323,48 +318,30 @@ def _check_memory(path: Path) -> None:
 
 
 def process_bvh(path: Path, target: Path, options: Options) -> dict:
+    """A BVH file through the cleanup without Blender: its own reader and writer, the worker's steps."""
     from .core.bvh import read_bvh, write_bvh
-    from .core.cleanup import CleanupOptions, analyse_take, clean_take
     from .core.geometry import motion_from_pose
-    from .core.jointmaps import joint_map_from_names, require_enough_joints
+    from .core.jointmaps import joint_map_from_names
     from .core.skeleton import local_transforms
-    from .inference import load_model
+    from .worker import TakeToClean, analyse, clean, resolve_joints
 
     _check_memory(path)
     motion = read_bvh(path)
-    skeleton = motion.skeleton
-    resolved = joint_map_from_names(skeleton.joint_names, options.joint_map).resolve(skeleton.joint_names)
-    require_enough_joints(resolved, path.name)  # the BVH path is pure numpy: no bpy in this process
-    frames = options.custom_range()
-    first, last = (1, motion.n_frames) if frames is None else frames  # Blender's numbering: file frame 0 is 1
+    names = motion.skeleton.joint_names
+    resolved = resolve_joints(joint_map_from_names(names, options.denoise.joint_map), names, path.name)
+    first, last = options.denoise.custom_range or (1, motion.n_frames)  # Blender's numbering: file frame 0 is 1
     if not (1 <= first <= last <= motion.n_frames):
         raise ValueError(f"frame range {first}-{last} is outside the take's frames 1-{motion.n_frames}")
-    whole = first == 1 and last == motion.n_frames
-    part = motion if whole else motion.frames(first - 1, last)
-    # float32, as the operator reads Blender's keys: a 100,000-frame take's rotations are 155 MB, not 310
+    part = motion if (first, last) == (1, motion.n_frames) else motion.frames(first - 1, last)
+    # float32, as the operator reads Blender's keys: half the memory of a long take
     translations, rotations = local_transforms(part, dtype=np.float32)
-    denoiser = load_model(options.custom_model_path or options.model, options.threads)
-    if options.dry_run:
-        return {"armatures": [path.stem], "fps": motion.fps, **analyse_take(
-            skeleton, rotations, translations, resolved, denoiser.body_scale, Y_UP_TO_Z_UP)}  # fmt: skip
-    result = clean_take(
-        skeleton,
-        rotations,
-        translations,
-        resolved,
-        denoiser,
-        CleanupOptions(
-            strength=options.strength,
-            fill_gaps=options.fill_gaps,
-            enforce_bone_lengths=options.enforce_bone_lengths,
-            threads=options.threads,
-        ),
-        root_matrix=Y_UP_TO_Z_UP,
-        first_frame=first,
-        fps=motion.fps,
-        progress=lambda _stage: _stop.check(),  # a stopped run leaves a long take between its stages
-    )
+    take = TakeToClean(path.stem, motion.skeleton, rotations, translations, motion.fps, first, Y_UP_TO_Z_UP)
     del rotations, translations
+    if options.dry_run:
+        return {"armatures": [path.stem], **analyse(take, resolved, options.denoise)}
+    # a stopped run leaves a long take between its stages
+    result = clean(take, resolved, options.denoise, progress=lambda _stage: _stop.check())
+    del take
     # The take was read for this file alone: its channels take the cleaned frames in place.
     motion.channels[first - 1 : last] = motion_from_pose(part, result.rotations, result.translations).channels
     summary = result.summary
@@ -375,22 +352,7 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
         write_bvh(motion, partial)
     if plotted is not None:
         _plot(target, *plotted)
-    return {"armatures": [path.stem], "fps": motion.fps, **summary}
-
-
-def _blender_armatures(bpy) -> list:
-    """Animated armatures, one per action: an action shared by several armatures is cleaned once."""
-    from .blender_io import action_slot_identifier
-
-    seen, out = set(), []
-    for o in bpy.context.scene.objects:
-        if o.type == "ARMATURE" and o.animation_data is not None and o.animation_data.action is not None:
-            action = o.animation_data.action
-            key = (action.name, action_slot_identifier(o))
-            if key not in seen:
-                seen.add(key)
-                out.append(o)
-    return out
+    return {"armatures": [path.stem], **summary}
 
 
 _registered_here = False
@@ -417,37 +379,34 @@ def _unregister() -> None:
 
 
 def process_blender(path: Path, target: Path, options: Options) -> dict:
+    """An .fbx or .blend file: every animated armature through the operator's own worker."""
     import bpy
 
+    from . import blender_io
     from .denoise import analyse_armature, denoise_armature
 
     suffix = path.suffix.lower()
     if suffix == ".blend":
-        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+        blender_io.open_blend(path)
     else:
-        bpy.ops.wm.read_factory_settings(use_empty=True)
+        blender_io.open_empty()
         _ensure_registered(bpy)
-        result = bpy.ops.import_scene.fbx(filepath=str(path))
-        if result != {"FINISHED"}:
-            raise ValueError(f"Blender's FBX importer could not read the file ({result})")
+        blender_io.import_fbx(path)
     _ensure_registered(bpy)
-    armatures = _blender_armatures(bpy)
+    armatures = blender_io.animated_armatures()
     if not armatures:
         raise ValueError("no armature with an action in this file")
     records, results = [], []
     for obj in armatures:
-        bpy.context.view_layer.objects.active = obj
+        blender_io.make_active(obj)
         if options.dry_run:
-            records.append(analyse_armature(obj, **options.denoise_keywords()))
-        else:
-            keep = suffix == ".blend"
-            records.append(denoise_armature(obj, keep_original=keep, results=results, **options.denoise_keywords()))
+            records.append(analyse_armature(obj, options.denoise))
+        else:  # an FBX is written without the kept original; a .blend keeps it
+            denoise = replace(options.denoise, keep_original=suffix == ".blend")
+            records.append(denoise_armature(obj, denoise, results=results))
     if not options.dry_run:
         with _written_atomically(target) as partial:
-            if suffix == ".blend":
-                bpy.ops.wm.save_as_mainfile(filepath=str(partial), copy=True, compress=False)
-            else:
-                bpy.ops.export_scene.fbx(filepath=str(partial), bake_anim=True, add_leaf_bones=False)
+            (blender_io.save_blend_copy if suffix == ".blend" else blender_io.export_fbx)(partial)
         if options.plots:  # the first armature's
             _plot(target, results[0].original_positions, results[0].cleaned_positions)
     return _merge(records, [o.name for o in armatures])
@@ -578,101 +537,148 @@ def _run_here(tasks: list[tuple[Path, Path]], options: Options, skip: bool, prog
         _unregister()
 
 
-def _run_workers(
-    tasks: list[tuple[Path, Path]], options: Options, jobs: int, skip: bool, progress, results: dict[int, dict]
-) -> None:
+class WorkerPool:
     """Files handed out one at a time to ``jobs - 1`` worker processes and to this process itself,
     which takes BVH files only (their path is pure numpy, safe in a thread beside the pipes) and so
     needs no start-up of its own; once it has none left to take (at once, for a library of .fbx and
     .blend files or with --plots), one more worker takes its place. A dead worker's file fails and
     a new worker starts. Records go into ``results`` (by task index) as files finish; once the run is
     stopped no file is handed out, and the workers are stopped with it."""
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    # Each file keeps to its share of the cores: numpy's BLAS too, no oversubscription.
-    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env[name] = str(options.threads)
-    command = _worker_command(options)
 
-    def size(task) -> int:
+    def __init__(self, tasks: list[tuple[Path, Path]], options: Options, skip: bool, progress, results: dict):
+        self.tasks, self.options, self.skip, self.progress, self.results = tasks, options, skip, progress, results
+        self.env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[1])
+        self.env["PYTHONPATH"] = root + (os.pathsep + self.env["PYTHONPATH"] if self.env.get("PYTHONPATH") else "")
+        # Each file keeps to its share of the cores: numpy's BLAS too, no oversubscription.
+        for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            self.env[name] = str(options.denoise.threads)
+        self.command = _worker_command(options)
+        self.pending = sorted(enumerate(tasks), key=self._size, reverse=True)  # longest first: all end together
+        self.selector = selectors.DefaultSelector()
+        self.lock = threading.Lock()
+        self.wake_read, self.wake_write = os.pipe()  # the local lane says here that it is done
+        self.selector.register(self.wake_read, selectors.EVENT_READ, None)
+
+    @staticmethod
+    def _size(indexed_task) -> int:
         try:
-            return task[1][0].stat().st_size
+            return indexed_task[1][0].stat().st_size
         except OSError:
             return 0
 
-    pending = sorted(enumerate(tasks), key=size, reverse=True)  # longest first: the workers end together
-    selector = selectors.DefaultSelector()
-    lock = threading.Lock()
+    def run(self, jobs: int) -> None:
+        here = threading.Thread(target=self._local_lane, name="eld-batch-local", daemon=True)
+        try:
+            for _ in range(min(jobs - 1, len(self.tasks))):
+                self.start()
+            here.start()
+            self._serve()
+            here.join()
+        finally:
+            if _stop.event.is_set():
+                _stop_children()
+                for key in list(self.selector.get_map().values()):  # records written before they stopped
+                    if key.data is not None:
+                        _drain(key.fd, key.data, self.finished)
 
-    def take(local: bool):
-        with lock:
+    def take(self, local: bool):
+        """The next (index, task) for the local lane (BVH files only) or a worker; None when none is left."""
+        with self.lock:
             if _stop.event.is_set():
                 return None
-            for i, (_index, task) in enumerate(pending):
-                if not local or (task[0].suffix.lower() == ".bvh" and not options.plots):
-                    return pending.pop(i)
+            for i, (_index, task) in enumerate(self.pending):
+                if not local or (task[0].suffix.lower() == ".bvh" and not self.options.plots):
+                    return self.pending.pop(i)
         return None
 
-    wake_read, wake_write = os.pipe()  # the local lane says here that it is done
-    selector.register(wake_read, selectors.EVENT_READ, None)
-
-    def local_worker():
+    def _local_lane(self) -> None:
         try:
-            while (picked := take(local=True)) is not None:
+            while (picked := self.take(local=True)) is not None:
                 index, (path, target) = picked
-                record = process_file(path, target, options, skip)
-                with lock:
-                    results[index] = record
-                    progress.update(record)
+                record = process_file(path, target, self.options, self.skip)
+                with self.lock:
+                    self.results[index] = record
+                    self.progress.update(record)
         except Interrupted:  # the run was stopped: the file in hand is left unfinished
             pass
         finally:
-            os.write(wake_write, b"!")
+            os.write(self.wake_write, b"!")
 
-    def start():
-        proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+    def start(self) -> None:
+        proc = subprocess.Popen(self.command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=self.env)
         _stop.children.append(proc)
         state = {"proc": proc, "task": None, "buffer": b""}
-        selector.register(proc.stdout.fileno(), selectors.EVENT_READ, state)
-        feed(state)
+        self.selector.register(proc.stdout.fileno(), selectors.EVENT_READ, state)
+        self.feed(state)
 
-    def feed(state):
-        picked = take(local=False)
-        if picked is not None:
-            index, (path, target) = picked
-            state["task"] = index
-            task = json.dumps({"path": str(path), "target": str(target), "skip": skip}) + "\n"
-            try:
-                state["proc"].stdin.write(task.encode())
-                state["proc"].stdin.flush()
-            except OSError:  # the worker died: its stdout ends next and the task is reported failed
-                pass
-        else:
-            state["task"] = None
-            try:
+    def feed(self, state: dict) -> None:
+        """Give a worker its next file, or close its input when none is left."""
+        picked = self.take(local=False)
+        state["task"] = None if picked is None else picked[0]
+        try:
+            if picked is None:
                 state["proc"].stdin.close()
-            except OSError:
-                pass
+                return
+            _index, (path, target) = picked
+            task = json.dumps({"path": str(path), "target": str(target), "skip": self.skip}) + "\n"
+            state["proc"].stdin.write(task.encode())
+            state["proc"].stdin.flush()
+        except OSError:  # the worker died: its stdout ends next and the task is reported failed
+            pass
 
-    def finished(state, record):
-        with lock:
-            results[state["task"]] = record
-            progress.update(record)
+    def finished(self, state: dict, record: dict) -> None:
+        with self.lock:
+            self.results[state["task"]] = record
+            self.progress.update(record)
 
-    here = threading.Thread(target=local_worker, name="eld-batch-local", daemon=True)
-    try:
-        for _ in range(min(jobs - 1, len(tasks))):
-            start()
-        here.start()
-        _serve(selector, wake_read, wake_write, lock, pending, tasks, start, feed, finished)
-        here.join()
-    finally:
-        if _stop.event.is_set():
-            _stop_children()
-            for key in list(selector.get_map().values()):  # records the workers wrote before they stopped
-                if key.data is not None:
-                    _drain(key.fd, key.data, finished)
+    def any_pending(self) -> bool:
+        with self.lock:
+            return bool(self.pending)
+
+    def _serve(self) -> None:
+        """The pool's loop: hand out files as workers report, replace dead workers, until all have ended."""
+        while self.selector.get_map():
+            for key, _ in self.selector.select():
+                if key.fd == self.wake_read:
+                    self._local_lane_done()
+                elif not self._read_worker(key):
+                    self._worker_ended(key)
+
+    def _local_lane_done(self) -> None:
+        """This process has no file left it may take: a worker takes its lane."""
+        self.selector.unregister(self.wake_read)
+        os.close(self.wake_read)
+        os.close(self.wake_write)
+        if self.any_pending():
+            self.start()
+
+    def _read_worker(self, key) -> bool:
+        """Take a worker's records and feed it again; False when its output has ended."""
+        state = key.data
+        chunk = os.read(key.fd, 65536)  # raw reads: a buffered readline would hide lines from select()
+        if not chunk:
+            return False
+        state["buffer"] += chunk
+        *lines, state["buffer"] = state["buffer"].split(b"\n")
+        for record in _records_in(lines):
+            self.finished(state, record)
+            self.feed(state)
+        return True
+
+    def _worker_ended(self, key) -> None:
+        state = key.data
+        self.selector.unregister(key.fd)
+        code = state["proc"].wait()
+        _stop.check()  # the run is stopping (the workers got the Ctrl-C too): its file is unfinished, not failed
+        if state["task"] is not None:  # it died on a file
+            path, _target = self.tasks[state["task"]]
+            error = f"the worker process crashed on this file (exit code {code})"
+            self.finished(
+                state, {"path": str(path), "output": None, "status": "failed", "seconds": 0.0, "error": error}
+            )
+            if self.any_pending():
+                self.start()
 
 
 def _records_in(lines: list[bytes]) -> list[dict]:
@@ -714,39 +720,6 @@ def _stop_children(grace_s: float = 3.0) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-
-
-def _serve(selector, wake_read, wake_write, lock, pending, tasks, start, feed, finished) -> None:
-    """The pool's loop: hand out files as workers report, replace dead workers, until all have ended."""
-    while selector.get_map():
-        for key, _ in selector.select():
-            if key.fd == wake_read:  # this process has no file left it may take: a worker takes its lane
-                selector.unregister(wake_read)
-                os.close(wake_read)
-                os.close(wake_write)
-                with lock:
-                    more = bool(pending)
-                if more:
-                    start()
-                continue
-            state = key.data
-            chunk = os.read(key.fd, 65536)  # raw reads: a buffered readline would hide lines from select()
-            if chunk:
-                state["buffer"] += chunk
-                *lines, state["buffer"] = state["buffer"].split(b"\n")
-                for record in _records_in(lines):
-                    finished(state, record)
-                    feed(state)
-                continue
-            selector.unregister(key.fd)  # the worker ended
-            code = state["proc"].wait()
-            _stop.check()  # the run is stopping (the workers got the Ctrl-C too): its file is unfinished, not failed
-            if state["task"] is not None:  # it died on a file
-                path, _target = tasks[state["task"]]
-                finished(state, {"path": str(path), "output": None, "status": "failed", "seconds": 0.0,
-                                 "error": f"the worker process crashed on this file (exit code {code})"})  # fmt: skip
-                if pending:
-                    start()
 
 
 _in_worker = False
@@ -807,37 +780,19 @@ def plan_jobs(requested: int, n_files: int, cores: int) -> tuple[int, int]:
     return jobs, max(1, cores // jobs)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
-    custom_model = args.model if args.model not in ("eld", "eld_paper") else ""
-    if args.worker:
-        return worker(Options(**json.loads(args.inputs[0])))
+def _checked_run(args: argparse.Namespace) -> tuple[Options, list[tuple[Path, Path]]]:
+    """The options and (input, output) tasks of a run, every usage error found before any file."""
     if args.jobs < 0:
         parser().error("--jobs must be 0 (one file per core) or more")
-    if not 0.0 <= args.strength <= 1.0:
-        parser().error("--strength must be between 0 and 1")
-    options = Options(
-        model="CUSTOM" if custom_model else args.model,
-        custom_model_path=os.path.abspath(custom_model) if custom_model else "",
-        strength=args.strength,
-        frame_range=args.frame_range,
-        fill_gaps=args.fill_gaps,
-        enforce_bone_lengths=args.enforce_bone_lengths,
-        joint_map=args.joint_map,
-        dry_run=args.dry_run,
-        plots=args.plots,
-    )
     try:
-        options.custom_range()
-    except ValueError as exc:
-        parser().error(f"--frame-range must be ACTION or START-END with START <= END, not {args.frame_range!r} ({exc})")
+        options = Options(denoise_options_from(args), dry_run=args.dry_run, plots=args.plots)
+    except OptionError as exc:
+        parser().error(str(exc))
     problem = _usage_problem(options, Path(args.output))
     if problem:
         parser().error(problem)
-    tasks = [
-        (path, Path(args.output) / relative)
-        for path, relative in find_inputs(args.inputs, args.recursive, Path(args.output))
-    ]
+    output = Path(args.output)
+    tasks = [(path, output / relative) for path, relative in find_inputs(args.inputs, args.recursive, output)]
     if not tasks:
         parser().error("no .bvh, .fbx or .blend files found in the inputs")
     inputs = {path.resolve() for path, _ in tasks if path.exists()}
@@ -853,22 +808,11 @@ def main(argv: list[str] | None = None) -> int:
         problem = _report_path_problem(args.report)
         if problem:
             parser().error(f"cannot write the report to {args.report}: {problem}")
-    jobs, threads = plan_jobs(args.jobs, len(tasks), os.cpu_count() or 1)
-    options = replace(options, threads=threads)
-    folders = {target.parent for _, target in tasks} | ({args.report.parent} if args.report else set())
-    _remove_partials(folders)  # what a killed run left behind
-    progress = Progress(len(tasks), args.quiet)
-    results: dict[int, dict] = {}
-    stopped = None
-    with _signals_stop_the_run():
-        try:
-            if jobs == 1:
-                _run_here(tasks, options, args.skip_existing, progress, results)
-            else:
-                _run_workers(tasks, options, jobs, args.skip_existing, progress, results)
-        except Interrupted as stop:
-            stopped = stop.signum
-            _remove_partials(folders, {os.getpid(), *(proc.pid for proc in _stop.children)})
+    return options, tasks
+
+
+def _finish(args, options: Options, tasks, results: dict[int, dict], stopped: int | None) -> int:
+    """The report (written atomically), the last line on stderr, and the exit code."""
     records = [results.get(i) or _interrupted_record(path) for i, (path, _target) in enumerate(tasks)]
     report = {"files": records, "totals": totals(records), "options": asdict(options)}
     if args.report:
@@ -884,6 +828,30 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.flush()
         os._exit(EXIT_CODES.get(stopped, 130))
     return 1 if t["failed"] else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.worker:
+        return worker(Options.from_dict(json.loads(args.inputs[0])))
+    options, tasks = _checked_run(args)
+    jobs, threads = plan_jobs(args.jobs, len(tasks), os.cpu_count() or 1)
+    options = replace(options, denoise=replace(options.denoise, threads=threads))
+    folders = {target.parent for _, target in tasks} | ({args.report.parent} if args.report else set())
+    _remove_partials(folders)  # what a killed run left behind
+    progress = Progress(len(tasks), args.quiet)
+    results: dict[int, dict] = {}
+    stopped = None
+    with _signals_stop_the_run():
+        try:
+            if jobs == 1:
+                _run_here(tasks, options, args.skip_existing, progress, results)
+            else:
+                WorkerPool(tasks, options, args.skip_existing, progress, results).run(jobs)
+        except Interrupted as stop:
+            stopped = stop.signum
+            _remove_partials(folders, {os.getpid(), *(proc.pid for proc in _stop.children)})
+    return _finish(args, options, tasks, results, stopped)
 
 
 def _interrupted_record(path: Path) -> dict:

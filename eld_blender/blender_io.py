@@ -19,6 +19,7 @@ in the channelbag of the object's action slot (5.0 removed ``Action.fcurves``).
 
 from __future__ import annotations
 
+import json
 import re
 from dataclasses import dataclass, field
 
@@ -29,7 +30,7 @@ import numpy.typing as npt
 from .core.blocks import frame_blocks, map_blocks
 from .core.cleanup import POSE_CACHE_FRAMES
 from .core.geometry import mode_to_rotations, rotations_to_mode
-from .core.jointset import MODEL_JOINTS, JointMap, ResolvedJointMap
+from .core.jointset import MODEL_JOINTS, BonePoint, JointMap, ResolvedJointMap
 from .core.skeleton import Skeleton
 
 
@@ -53,15 +54,14 @@ _OBJECT_TRANSFORMS = {
     "delta_scale",
 }
 _INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
-#: Rotations, translations and channel values of a take are kept in float32 (keys are float32 in Blender anyway): a
-#: 100,000-frame take of 43 bones is then 155 MB instead of 310 MB; the maths runs in float64.
+#: Rotations, translations and channel values of a take are kept in float32 (keys are float32 in
+#: Blender anyway): half the memory of a long take; the maths runs in float64.
 ROTATION_DTYPE = np.float32
 _HAND_PLACED = (0, 3)  # handle types FREE and ALIGNED (AUTO 1, VECTOR 2, AUTO_CLAMPED 4 are placed by update())
 _ROTATION_PROPERTY = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 #: A curve is dense (mocap) when this share of its keys are one frame after the previous key: then
 #: the frames it skips are gaps (lost markers) to fill and key. Curves simplified by an exporter or
 #: keyed by hand skip irregularly and are not dense: the frames between their keys are not missing.
-#: keys on are gaps, to be filled and keyed.
 DENSE_SHARE = 0.9
 
 
@@ -221,7 +221,7 @@ def armature_rig(obj: bpy.types.Object) -> Rig:
 
 
 @dataclass
-class Take:
+class ArmatureTake:
     """An armature's take over a frame range, in the rig's hierarchy order."""
 
     rig: Rig
@@ -234,7 +234,7 @@ class Take:
     dense_channels: set  # (bone name, property) of dense curves: their gaps are filled with new keys
     missing_rotation: npt.NDArray[np.bool_]  # (frames, bones) no key, or a NaN key, for the bone's rotation
     missing_location: npt.NDArray[np.bool_]  # (frames, bones) ... for its location
-    reasons: list[str] = field(default_factory=list)  # why the evaluated path was taken
+    reasons: list[Reason] = field(default_factory=list)  # why the evaluated path was taken
     frame_step: float = 1.0  # scene frames between the take's frames: not 1 where the import scaled its time
     curve_keys: dict = field(default_factory=dict, repr=False)  # (bone, property, index) -> (keys, 2) as read
 
@@ -272,7 +272,7 @@ def frame_range(obj: bpy.types.Object, mode: str, custom: tuple[int, int] = (1, 
     return first, last
 
 
-def _curve_keys(fcurve) -> npt.NDArray[np.float32]:
+def curve_keys(fcurve) -> npt.NDArray[np.float32]:
     """(keys, 2) frame and value, as Blender stores them (float32: whole frames are exact)."""
     n = len(fcurve.keyframe_points)
     co = np.empty(2 * n, dtype=np.float32)
@@ -302,52 +302,60 @@ def _bone_channels(
             channel = channels.setdefault((_unescape(match.group(1)), match.group(2)), _Channel())
             channel.curves[fc.array_index] = fc
             if read_keys:
-                channel.keys[fc.array_index] = _curve_keys(fc)
+                channel.keys[fc.array_index] = curve_keys(fc)
         elif fc.data_path in _OBJECT_TRANSFORMS:
             other.append(fc.data_path)
     return channels, other
 
 
-def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, frames: npt.NDArray) -> list[str]:
+@dataclass(frozen=True, order=True)
+class Reason:
+    """Why the evaluated path was taken: ``code`` for code to test, ``text`` for people."""
+
+    code: str  # object, nla, blended, drivers, constraints, inheritance, scale, muted, sparse, asked
+    text: str
+
+
+def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, frames: npt.NDArray) -> list[Reason]:
     reasons = []
     anim = obj.animation_data
     if object_curves:
-        reasons.append("the action animates the object's own transform")
+        reasons.append(Reason("object", "the action animates the object's own transform"))
     for track in anim.nla_tracks:
         if not track.mute and len(track.strips):
-            reasons.append("NLA strips")
+            reasons.append(Reason("nla", "NLA strips"))
             break
     if anim.action_influence < 1.0 or anim.action_blend_type != "REPLACE":
-        reasons.append("the action is blended")
+        reasons.append(Reason("blended", "the action is blended"))
     drivers = list(anim.drivers) + list(obj.data.animation_data.drivers if obj.data.animation_data else [])
     for driver in drivers:
         match = _BONE_PATH.match(driver.data_path)
         if (match or driver.data_path in _OBJECT_TRANSFORMS) and not driver.mute:
-            reasons.append(f"drivers on {_unescape(match.group(1)) if match else 'the object'}")
+            reasons.append(Reason("drivers", f"drivers on {_unescape(match.group(1)) if match else 'the object'}"))
     for name in rig.bone_names:
         pbone = obj.pose.bones[name]
         bone = pbone.bone
         if any(c.enabled and c.influence > 0 for c in pbone.constraints):
-            reasons.append(f"constraints on {name}")
+            reasons.append(Reason("constraints", f"constraints on {name}"))
         if not bone.use_inherit_rotation or bone.inherit_scale != "FULL" or not bone.use_local_location:
-            reasons.append(f"non-default inheritance on {name}")
+            reasons.append(Reason("inheritance", f"non-default inheritance on {name}"))
         if np.abs(np.array(pbone.scale) - 1.0).max() > 1e-6 and (name, "scale") not in channels:
-            reasons.append(f"scale on {name}")
+            reasons.append(Reason("scale", f"scale on {name}"))
     first, last = frames[0], frames[-1]
     for (name, prop), channel in channels.items():
         if prop == "scale":
             values = np.concatenate([keys[:, 1] for keys in channel.keys.values()])
             if values.size and np.abs(values - 1.0).max() > 1e-6:
-                reasons.append(f"scale keys on {name}")
+                reasons.append(Reason("scale", f"scale keys on {name}"))
             continue
         for index, fc in channel.curves.items():
             if fc.mute or len(fc.modifiers):
-                reasons.append(f"muted curves or modifiers on {name}")
+                reasons.append(Reason("muted", f"muted curves or modifiers on {name}"))
                 break
             keys = channel.keys[index][:, 0]
             inside = keys[(keys >= first - _tolerance(first)) & (keys <= last + _tolerance(last))]
             if len(inside) != len(frames) or np.any(np.abs(inside - frames) > _tolerance(frames)):
-                reasons.append(f"keys not on every frame for {name}")
+                reasons.append(Reason("sparse", f"keys not on every frame for {name}"))
                 break
     return sorted(set(reasons))
 
@@ -448,13 +456,14 @@ def _has_key(times: npt.NDArray, frames: npt.NDArray, step: float) -> npt.NDArra
     return has
 
 
-def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: bool = False, threads: int = 1) -> Take:
+def read_take(
+    obj: bpy.types.Object, first: int, last: int, force_evaluated: bool = False, threads: int = 1
+) -> ArmatureTake:
     """Read ``obj``'s pose over frames ``first..last``: the fast path when it is exact, else the scene
     evaluated frame by frame."""
-    if obj is None or obj.type != "ARMATURE":
-        raise ReadError("the active object is not an armature")
-    if obj.animation_data is None or obj.animation_data.action is None:
-        raise ReadError(f"armature {obj.name!r} has no action")
+    problem = armature_action_problem(obj)
+    if problem:
+        raise ReadError(problem)
     rig = armature_rig(obj)
     fcurves = action_fcurves(obj)
     channels, object_curves = _bone_channels(fcurves, rig.bone_names)
@@ -462,7 +471,7 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
     n_frames, n_bones = len(frames), len(rig.bone_names)
     reasons = _evaluated_path_reasons(obj, rig, channels, object_curves, frames)
     if force_evaluated:
-        reasons.append("asked for")
+        reasons.append(Reason("asked", "asked for"))
 
     # Which channels have keys where: the frames a dense curve skips are missing joints.
     keyed = {"location": np.ones((n_frames, n_bones), bool), "rotation": np.ones((n_frames, n_bones), bool)}
@@ -482,7 +491,7 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
         rotations, translations, values, nan_rot = _read_evaluated(obj, rig, frames)
         nan_loc = nan_rot
         path = "evaluated"
-    return Take(
+    return ArmatureTake(
         rig,
         frames,
         rotations,
@@ -496,7 +505,7 @@ def read_take(obj: bpy.types.Object, first: int, last: int, force_evaluated: boo
         reasons,
         step,
         # Kept for the write plan, which then need not read them again; long takes let them go
-        # (at 100,000 frames they would hold some 200 MB through the cleanup).
+        # (they would be held through the whole cleanup).
         {(name, prop, index): keys for (name, prop), ch in channels.items() for index, keys in ch.keys.items()}
         if n_frames <= POSE_CACHE_FRAMES
         else {},
@@ -638,7 +647,7 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense, keys=None) -
         co = np.stack([frames.astype(np.float64), values], axis=-1)
         return _CurveWrite(data_path, index, group, None, co.astype(np.float32), None, None, True)
     if keys is None or len(keys) != len(fc.keyframe_points):
-        keys = _curve_keys(fc)
+        keys = curve_keys(fc)
     n = len(keys)
     kinds = np.empty(2 * n, dtype=np.int32)
     fc.keyframe_points.foreach_get("handle_left_type", kinds[:n])
@@ -681,7 +690,7 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense, keys=None) -
 
 def plan_write(
     obj: bpy.types.Object,
-    take: Take,
+    take: ArmatureTake,
     rotations: npt.NDArray,  # (frames, bones, 3, 3) new local rotations
     translations: npt.NDArray,  # (frames, bones, 3) new local translations
     bones: list[int],  # skeleton indices of the bones to write
@@ -759,18 +768,203 @@ def apply_write(obj: bpy.types.Object, plans: list[_CurveWrite]) -> None:
         fc.update()
 
 
+class WriteError(RuntimeError):
+    """Blender refused the write; nothing was changed."""
+
+
 def check_writable(obj: bpy.types.Object) -> None:
-    action = obj.animation_data.action
-    if action.library is not None:
+    """Refuse (ReadError) an action linked from a library: it is read-only."""
+    action = obj.animation_data.action if armature_action_problem(obj) is None else None
+    if action is not None and action.library is not None:
         raise ReadError(
             f"action {action.name!r} is linked from {action.library.filepath!r} and read-only; make it local first"
         )
 
 
-def keep_original(obj: bpy.types.Object) -> bpy.types.Action:
-    """A copy of the action as it is now, kept with a fake user and remembered on the object."""
+def other_action_users(obj: bpy.types.Object) -> int:
+    """How many users besides ``obj`` (and a fake user) the action has: they all change with it."""
+    action = obj.animation_data.action
+    return max(0, action.users - 1 - int(action.use_fake_user))
+
+
+def _keep_original(obj: bpy.types.Object) -> bpy.types.Action:
+    """A copy of the action as it is now, kept with a fake user."""
     action = obj.animation_data.action
     copy = action.copy()
     copy.name = f"{action.name} (original)"
     copy.use_fake_user = True
     return copy
+
+
+def write_keys(obj: bpy.types.Object, plans: list[_CurveWrite], keep_original: bool = True) -> None:
+    """Write the planned keys at once. With ``keep_original``, the action as it was is kept first
+    (the first original of this action: a second cleanup keeps the one before the first) and
+    remembered on the object. If Blender refuses, WriteError, and nothing is changed."""
+    action = obj.animation_data.action
+    fresh_copy = None
+    if keep_original and (obj.eld_original_action is None or obj.eld_cleaned_action != action):
+        fresh_copy = _keep_original(obj)
+    try:
+        apply_write(obj, plans)
+    except Exception as exc:  # Blender refused a new F-curve: nothing was written
+        if fresh_copy is not None:
+            bpy.data.actions.remove(fresh_copy)
+        raise WriteError(f"writing the keys failed, nothing was changed: {exc}") from exc
+    if fresh_copy is not None:
+        obj.eld_original_action, obj.eld_cleaned_action = fresh_copy, action
+
+
+def original_action_name(obj: bpy.types.Object) -> str:
+    return obj.eld_original_action.name if obj.eld_original_action else ""
+
+
+def store_summary(obj: bpy.types.Object, text: str) -> None:
+    obj.eld_last_summary = text
+
+
+def last_summary(obj: bpy.types.Object | None) -> dict | None:
+    """The last denoise's summary stored on ``obj``, or None."""
+    if obj is None or not getattr(obj, "eld_last_summary", ""):
+        return None
+    try:
+        return json.loads(obj.eld_last_summary)
+    except ValueError:
+        return None
+
+
+# --- the scene, the selection and the armature's own settings ------------------------------------
+
+
+def armature_action_problem(obj: bpy.types.Object | None) -> str | None:
+    """Why ``obj`` cannot be denoised, in the words a poll shows, or None: polls, the worker and the
+    panels all ask this one question."""
+    if obj is None or obj.type != "ARMATURE":
+        return "Select an armature with an action"
+    if obj.animation_data is None or obj.animation_data.action is None:
+        return f"Armature {obj.name!r} has no action"
+    return None
+
+
+def scene_fps(scene: bpy.types.Scene | None = None) -> float:
+    render = (scene or bpy.context.scene).render
+    return render.fps / render.fps_base
+
+
+def custom_joint_map(obj: bpy.types.Object) -> dict[str, BonePoint]:
+    """The custom joint map stored on the armature: model joint -> bone point ({} if none)."""
+    return {i.joint: BonePoint(i.bone, "tail" if i.use_tail else "head") for i in obj.data.eld_joint_map if i.bone}
+
+
+def store_custom_joint_map(obj: bpy.types.Object, joint_map: JointMap) -> None:
+    """Store ``joint_map`` on the armature as its custom map, one row per model joint."""
+    items = obj.data.eld_joint_map
+    items.clear()
+    for joint in MODEL_JOINTS:
+        item = items.add()
+        item.joint = joint
+        point = joint_map.points.get(joint)
+        item.bone = point.bone if point else ""
+        item.use_tail = bool(point and point.end == "tail")
+
+
+def visible_fcurves(obj, space=None) -> list:
+    """The cleaned action's F-curves the Graph Editor shows: not hidden, and for selected bones when
+    it shows only selected ones."""
+    curves = [fc for fc in action_fcurves(obj) or [] if not fc.hide]
+    dopesheet = getattr(space, "dopesheet", None)
+    if dopesheet is not None and dopesheet.show_only_selected:
+        chosen = selected_bone_names(obj)
+        curves = [
+            fc for fc in curves if not fc.data_path.startswith("pose.bones") or fc.data_path.split('"')[1] in chosen
+        ]
+    return curves
+
+
+# --- the kept original ---------------------------------------------------------------------------
+
+
+def kept_original(obj: bpy.types.Object | None) -> bpy.types.Action | None:
+    """The kept original of the object's current action, or None (none kept, or it belongs to
+    another action the object played when it was denoised)."""
+    if armature_action_problem(obj) is not None:
+        return None
+    original = getattr(obj, "eld_original_action", None)
+    if original is None or obj.eld_cleaned_action != obj.animation_data.action:
+        return None
+    return original
+
+
+def revert_to_original(obj: bpy.types.Object) -> str:
+    """The kept original becomes the action again, under the cleaned action's name; the cleaned one
+    is deleted when nothing else uses it. Returns the action's name."""
+    original = obj.eld_original_action
+    cleaned = obj.animation_data.action
+    name = cleaned.name
+    assign_action(obj, original)
+    original.use_fake_user = False
+    obj.eld_original_action = obj.eld_cleaned_action = None
+    obj.eld_last_summary = ""
+    if cleaned.users == 0:
+        bpy.data.actions.remove(cleaned)
+    original.name = name
+    return name
+
+
+def accept_cleaned(obj: bpy.types.Object) -> None:
+    """Keep the cleaned action; delete the kept original."""
+    original = obj.eld_original_action
+    obj.eld_original_action = obj.eld_cleaned_action = None
+    original.use_fake_user = False
+    if original.users == 0:
+        bpy.data.actions.remove(original)
+
+
+def select_bone_curves(obj: bpy.types.Object, name: str) -> None:
+    """Select the bone ``name`` and only its F-curves and keys."""
+    select_only_bone(obj, name)
+    prefix = f'pose.bones["{bpy.utils.escape_identifier(name)}"]'
+    for fc in action_fcurves(obj) or []:
+        mine = fc.data_path.startswith(prefix)
+        fc.select = mine
+        fc.keyframe_points.foreach_set("select_control_point", [mine] * len(fc.keyframe_points))
+
+
+# --- files, for the batch ------------------------------------------------------------------------
+
+
+def open_blend(path) -> None:
+    bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+
+
+def open_empty() -> None:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def import_fbx(path) -> None:
+    result = bpy.ops.import_scene.fbx(filepath=str(path))
+    if result != {"FINISHED"}:
+        raise ReadError(f"Blender's FBX importer could not read the file ({result})")
+
+
+def save_blend_copy(path) -> None:
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True, compress=False)
+
+
+def export_fbx(path) -> None:
+    bpy.ops.export_scene.fbx(filepath=str(path), bake_anim=True, add_leaf_bones=False)
+
+
+def animated_armatures() -> list[bpy.types.Object]:
+    """The scene's animated armatures, one per action: an action shared by several is cleaned once."""
+    seen, out = set(), []
+    for obj in bpy.context.scene.objects:
+        if armature_action_problem(obj) is None:
+            key = (obj.animation_data.action.name, action_slot_identifier(obj))
+            if key not in seen:
+                seen.add(key)
+                out.append(obj)
+    return out
+
+
+def make_active(obj: bpy.types.Object) -> None:
+    bpy.context.view_layer.objects.active = obj

@@ -1,8 +1,9 @@
-"""The worker behind the operator and the batch: denoise one armature's action in place.
+"""Denoise one armature's action in place: read -> check -> clean -> write.
 
-Like Blender's ``import_bvh.load``, it takes keyword-only options and a ``report`` callable, so it
-runs the same inside an operator, from ``batch.py`` and from tests. Everything is computed before
-anything is written; a failure raises :class:`DenoiseError` and leaves the action as it was.
+Like Blender's ``import_bvh.load``, it takes its options (one ``core.options.DenoiseOptions``) and a
+``report`` callable, so it runs the same inside the operator, from ``batch.py`` and from tests. The
+cleanup itself is ``worker.clean``, which the batch's BVH path calls too. Everything is computed
+before anything is written; a failure raises :class:`DenoiseError` and leaves the action as it was.
 """
 
 from __future__ import annotations
@@ -15,16 +16,18 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import blender_io
-from .core.cleanup import MIN_FRAMES, CleanupError, CleanupOptions, clean_take
-from .core.jointmaps import JointMapError, joint_map_from_names, require_enough_joints
-from .core.jointset import BonePoint, JointMap, ResolvedJointMap
-from .inference import ModelError, load_model
+from . import blender_io, worker
+from .core.cleanup import MIN_FRAMES, CleanupError, StageTimer
+from .core.jointmaps import JointMapError, joint_map_from_names
+from .core.jointset import JointMap, ResolvedJointMap
+from .core.options import DenoiseOptions
+from .inference import ModelError
 
-RANGE_MODES = ("ACTION", "SCENE", "CUSTOM")
 #: Read-path reasons that make writing wrong: Blender would change the written keys again.
-WRITE_BLOCKERS = ("constraints", "drivers", "the action is blended", "muted curves", "non-default inheritance",
-                  "scale")  # fmt: skip
+WRITE_BLOCKERS = frozenset(("constraints", "drivers", "blended", "muted", "inheritance", "scale"))
+#: How far the progress bar is when each stage has ended.
+STAGE_FRACTIONS = {"read": 0.2, "detect": 0.25, "infer": 0.6, "enforce": 0.65, "solve": 0.85, "measure": 0.9,
+                   "plan": 0.95, "write": 1.0}  # fmt: skip
 
 
 class DenoiseError(RuntimeError):
@@ -34,10 +37,9 @@ class DenoiseError(RuntimeError):
 def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
     """The joint map an armature uses: "AUTO" (best preset), a preset name, or "CUSTOM" (stored on it)."""
     if preset == "CUSTOM":
-        items = obj.data.eld_joint_map
-        if not len(items):
+        points = blender_io.custom_joint_map(obj)
+        if not points:
             raise DenoiseError("the armature has no custom joint map: fill it from a preset first")
-        points = {i.joint: BonePoint(i.bone, "tail" if i.use_tail else "head") for i in items if i.bone}
         return JointMap(points, name="custom")
     try:
         return joint_map_from_names([b.name for b in obj.data.bones], preset)
@@ -45,208 +47,130 @@ def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
         raise DenoiseError(str(exc)) from exc
 
 
-def model_path(model: str, custom_model_path: str = "") -> str:
-    if model == "CUSTOM":
-        if not custom_model_path:
-            raise DenoiseError("no custom model file is set in the add-on preferences")
-        return bpy.path.abspath(custom_model_path)
-    return model
-
-
 @dataclass
-class _Prepared:
-    first: int
-    last: int
-    rig: blender_io.Rig
+class _Read:
+    take: blender_io.ArmatureTake
     resolved: ResolvedJointMap
-    take: blender_io.Take
-    denoiser: object
+    first: int  # the range's first and last scene frames
+    last: int
 
 
-def _prepare(obj, *, model, custom_model_path, threads, frame_range, frame_start, frame_end, joint_map,
-             force_evaluated=False) -> _Prepared:  # fmt: skip
-    """Checks and reads shared by the denoise and the analysis: the range, the map, the take, the model."""
-    if obj is None or obj.type != "ARMATURE":
-        raise DenoiseError("select an armature (it is not the active object)")
-    if obj.animation_data is None or obj.animation_data.action is None:
-        raise DenoiseError(f"armature {obj.name!r} has no action to denoise")
-    if frame_range not in RANGE_MODES:
-        raise DenoiseError(f"frame range must be one of {RANGE_MODES}")
-    first, last = blender_io.frame_range(obj, frame_range, (frame_start, frame_end))
+def _read(obj, options: DenoiseOptions) -> _Read:
+    """The checks and the read shared by the denoise and the analysis: the range, the map, the take."""
+    problem = blender_io.armature_action_problem(obj)
+    if problem:
+        raise DenoiseError(problem)
+    first, last = blender_io.frame_range(obj, options.frame_range, (options.frame_start, options.frame_end))
     if last - first + 1 < MIN_FRAMES:
         raise DenoiseError(f"the range {first}-{last} has fewer than {MIN_FRAMES} frames: nothing to clean")
     rig = blender_io.armature_rig(obj)
-    try:
-        resolved = joint_map_for(obj, joint_map).resolve(rig.bone_names)
-        require_enough_joints(resolved, obj.name)
-    except JointMapError as exc:
-        raise DenoiseError(str(exc)) from exc
-    take = blender_io.read_take(obj, first, last, force_evaluated=force_evaluated, threads=threads)
-    denoiser = load_model(model_path(model, custom_model_path), threads)
-    return _Prepared(first, last, rig, resolved, take, denoiser)
+    resolved = worker.resolve_joints(joint_map_for(obj, options.joint_map), rig.bone_names, obj.name)
+    take = blender_io.read_take(obj, first, last, threads=options.threads)
+    return _Read(take, resolved, first, last)
 
 
-def _fps() -> float:
-    render = bpy.context.scene.render
-    return render.fps / render.fps_base
+def _take_to_clean(obj, read: _Read) -> worker.TakeToClean:
+    take = read.take
+    fps = blender_io.scene_fps() / take.frame_step  # a take scaled to the scene's rate on import: its own rate
+    return worker.TakeToClean(
+        obj.name, take.rig.skeleton, take.rotations, take.translations, fps, read.first, take.root_matrix
+    )
+
+
+def _bones_to_write(obj, read: _Read, options: DenoiseOptions) -> list[int]:
+    """The bones the solve turns (the mapped ones), or the selected among them; refused where
+    Blender would change the written keys again."""
+    blocking = [reason.text for reason in read.take.reasons if reason.code in WRITE_BLOCKERS]
+    if blocking:
+        raise DenoiseError(
+            f"{'; '.join(blocking)}: Blender would change the written keys again through these. Bake "
+            "the action (Pose > Animation > Bake Action, visual keying), or disable or clear them first"
+        )
+    resolved, names = read.resolved, read.take.rig.bone_names
+    bones = [int(b) for b in np.unique(resolved.bone_index[resolved.mapped])]
+    if options.only_selected:
+        chosen = blender_io.selected_bone_names(obj)
+        bones = [k for k in bones if names[k] in chosen]
+        if not bones:
+            raise DenoiseError("no mapped bone is selected (turn off Selected Bones Only, or select bones)")
+    return bones
+
+
+def _write(obj, take, result, bones: list[int], options: DenoiseOptions, report, stage) -> int:
+    """Plan every key, then write them at once (keeping the original first); returns the keys written."""
+    take.rotations = take.translations = None  # the plan needs the values as read, not the matrices
+    write_location = [k for k in bones if take.rig.skeleton.parents[k] < 0]
+    plans = blender_io.plan_write(
+        obj, take, result.rotations, result.translations, bones, write_location, threads=options.threads
+    )
+    stage("plan")
+    users = blender_io.other_action_users(obj)
+    if users:
+        report({"WARNING"}, f"action {obj.animation_data.action.name!r} has {users + 1} users: all of them change")
+    blender_io.write_keys(obj, plans, keep_original=options.keep_original)
+    stage("write")
+    return int(sum(len(p.co) for p in plans))
 
 
 def denoise_armature(
     obj: bpy.types.Object,
+    options: DenoiseOptions | None = None,
     *,
-    model: str = "eld",
-    custom_model_path: str = "",
-    threads: int = 0,
-    strength: float = 1.0,
-    frame_range: str = "ACTION",
-    frame_start: int = 1,
-    frame_end: int = 250,
-    only_selected: bool = False,
-    fill_gaps: bool = True,
-    enforce_bone_lengths: bool = True,
-    keep_original: bool = True,
-    joint_map: str = "AUTO",
-    force_evaluated: bool = False,
     report: Callable[[set, str], None] | None = None,
     progress: Callable[[str, float], None] | None = None,
     results: list | None = None,
 ) -> dict:
-    """Denoise ``obj``'s action over the frame range; returns the summary (also stored on the object).
-    With ``results`` (a list), the :class:`~.core.cleanup.CleanupResult` is appended to it."""
+    """Denoise ``obj``'s action over the frame range: read -> check -> clean -> write. Returns the
+    summary (also stored on the object); with ``results`` (a list), the
+    :class:`~.core.cleanup.CleanupResult` is appended to it."""
+    options = options or DenoiseOptions()
     started = time.perf_counter()
     report = report or (lambda kind, message: print(f"{next(iter(kind))}: {message}"))
-    progress = progress or (lambda stage, fraction: None)
-    timings: dict[str, float] = {}
-    clock = [time.perf_counter()]
-
-    def stage(name: str, fraction: float) -> None:
-        now = time.perf_counter()
-        timings[name] = timings.get(name, 0.0) + now - clock[0]
-        clock[0] = now
-        progress(name, fraction)
-
+    on_progress = progress or (lambda stage, fraction: None)
+    stage = StageTimer(lambda name: on_progress(name, STAGE_FRACTIONS.get(name, 0.5)))
     try:
-        if obj is not None and obj.animation_data is not None and obj.animation_data.action is not None:
-            blender_io.check_writable(obj)
-        progress("read", 0.0)
-        ready = _prepare(
-            obj, model=model, custom_model_path=custom_model_path, threads=threads, frame_range=frame_range,
-            frame_start=frame_start, frame_end=frame_end, joint_map=joint_map, force_evaluated=force_evaluated,
+        blender_io.check_writable(obj)
+        on_progress("read", 0.0)
+        read = _read(obj, options)
+        stage("read")
+        bones = _bones_to_write(obj, read, options)
+        result = worker.clean(
+            _take_to_clean(obj, read), read.resolved, options, missing_keys=read.take.missing_joints(read.resolved),
+            free_joints=set(bones) if options.only_selected else None, progress=stage,
         )  # fmt: skip
-        stage("read", 0.2)
-        rig, resolved, take = ready.rig, ready.resolved, ready.take
-        blocking = [r for r in take.reasons if r.startswith(WRITE_BLOCKERS)]
-        if blocking:
-            raise DenoiseError(
-                f"{'; '.join(blocking)}: Blender would change the written keys again through these. Bake "
-                "the action (Pose > Animation > Bake Action, visual keying), or disable or clear them first"
-            )
-        bones = [int(b) for b in np.unique(resolved.bone_index[resolved.mapped])]  # what solve_pose turns
-        if only_selected:
-            chosen = blender_io.selected_bone_names(obj)
-            bones = [k for k in bones if rig.bone_names[k] in chosen]
-            if not bones:
-                raise DenoiseError("no mapped bone is selected (turn off Selected Bones Only, or select bones)")
-
-        def cleanup_progress(name: str) -> None:
-            fractions = {"detect": 0.25, "infer": 0.6, "enforce": 0.65, "solve": 0.85, "measure": 0.9}
-            progress(name, fractions.get(name, 0.5))
-
-        result = clean_take(
-            rig.skeleton,
-            take.rotations,
-            take.translations,
-            resolved,
-            ready.denoiser,
-            CleanupOptions(
-                strength=strength, fill_gaps=fill_gaps, enforce_bone_lengths=enforce_bone_lengths, threads=threads
-            ),
-            root_matrix=take.root_matrix,
-            missing_keys=take.missing_joints(resolved),
-            progress=cleanup_progress,
-            first_frame=ready.first,
-            free_joints=set(bones) if only_selected else None,
-            fps=_fps() / take.frame_step,  # a take scaled to the scene's rate on import: its own rate
-        )
-        clock[0] = time.perf_counter()
+        stage.restart()
         if results is not None:
             results.append(result)
-        timings.update(result.summary.pop("seconds"))
         summary = dict(result.summary)
+        stage.seconds.update(summary.pop("seconds"))
         summary.update(
-            armature=obj.name,
-            action=obj.animation_data.action.name,
-            frame_start=ready.first,
-            frame_end=ready.last,
-            frame_step=take.frame_step,
-            read_path=take.path,
-            model=f"{ready.denoiser.name} {ready.denoiser.version}",
-            joint_map=joint_map,
-        )
-
-        # The plan needs the rotation values as read, not the matrices: let them go (155 MB at 100,000 frames).
-        take.rotations = take.translations = None
-        write_location = [k for k in bones if rig.skeleton.parents[k] < 0]
-        plans = blender_io.plan_write(
-            obj, take, result.rotations, result.translations, bones, write_location, threads=threads
-        )
-        stage("plan", 0.95)
-
-        action = obj.animation_data.action
-        if action.users > 1 + int(action.use_fake_user):
-            report({"WARNING"}, f"action {action.name!r} has {action.users} users: all of them change")
-        fresh_copy = None
-        if keep_original and (obj.eld_original_action is None or obj.eld_cleaned_action != action):
-            fresh_copy = blender_io.keep_original(obj)  # the first original of this action is kept
-        try:
-            blender_io.apply_write(obj, plans)
-        except Exception as exc:  # Blender refused a new F-curve: nothing was written
-            if fresh_copy is not None:
-                bpy.data.actions.remove(fresh_copy)
-            raise DenoiseError(f"writing the keys failed, nothing was changed: {exc}") from exc
-        if fresh_copy is not None:
-            obj.eld_original_action, obj.eld_cleaned_action = fresh_copy, action
-        stage("write", 1.0)
-        summary["bones_written"] = len(bones)
-        summary["keys_written"] = int(sum(len(p.co) for p in plans))
-        summary["original_action"] = obj.eld_original_action.name if obj.eld_original_action else ""
-        summary["seconds"] = time.perf_counter() - started
-        summary["timings"] = timings
-        obj.eld_last_summary = json.dumps(summary)
-        return summary
-    except (blender_io.ReadError, CleanupError, ModelError) as exc:
-        raise DenoiseError(str(exc)) from exc
-
-
-def analyse_armature(
-    obj: bpy.types.Object,
-    *,
-    model: str = "eld",
-    custom_model_path: str = "",
-    threads: int = 0,
-    frame_range: str = "ACTION",
-    frame_start: int = 1,
-    frame_end: int = 250,
-    joint_map: str = "AUTO",
-    **_unused,
-) -> dict:
-    """What a denoise would find (jitter, gaps, spikes per mapped bone), changing nothing."""
-    from .core.cleanup import analyse_take
-
-    try:
-        ready = _prepare(
-            obj, model=model, custom_model_path=custom_model_path, threads=threads, frame_range=frame_range,
-            frame_start=frame_start, frame_end=frame_end, joint_map=joint_map,
+            armature=obj.name, action=obj.animation_data.action.name, frame_start=read.first,
+            frame_end=read.last, frame_step=read.take.frame_step, read_path=read.take.path,
+            joint_map=options.joint_map,
         )  # fmt: skip
-    except (blender_io.ReadError, ModelError) as exc:
+        summary["keys_written"] = _write(obj, read.take, result, bones, options, report, stage)
+        summary["bones_written"] = len(bones)
+        summary["original_action"] = blender_io.original_action_name(obj)
+        summary["seconds"] = time.perf_counter() - started
+        summary["timings"] = stage.seconds
+        blender_io.store_summary(obj, json.dumps(summary))
+        return summary
+    except (blender_io.ReadError, blender_io.WriteError, CleanupError, JointMapError, ModelError) as exc:
         raise DenoiseError(str(exc)) from exc
-    rig, take = ready.rig, ready.take
-    found = analyse_take(
-        rig.skeleton, take.rotations, take.translations, ready.resolved, ready.denoiser.body_scale,
-        take.root_matrix, take.missing_joints(ready.resolved), rig.bone_names,
-    )  # fmt: skip
-    found.update(armature=obj.name, fps=_fps() / take.frame_step, frame_step=take.frame_step, read_path=take.path)
-    return found
+
+
+def analyse_armature(obj: bpy.types.Object, options: DenoiseOptions | None = None) -> dict:
+    """What a denoise would find (jitter, gaps, spikes per mapped bone), changing nothing."""
+    options = options or DenoiseOptions()
+    try:
+        read = _read(obj, options)
+        found = worker.analyse(
+            _take_to_clean(obj, read), read.resolved, options, read.take.missing_joints(read.resolved),
+            read.take.rig.bone_names,
+        )  # fmt: skip
+    except (blender_io.ReadError, CleanupError, JointMapError, ModelError) as exc:
+        raise DenoiseError(str(exc)) from exc
+    return dict(found, armature=obj.name, frame_step=read.take.frame_step, read_path=read.take.path)
 
 
 def _jitter_words(summary: dict) -> str:

@@ -138,8 +138,7 @@ def _load(path: str, mtime: float, threads: int) -> Denoiser:
     options.intra_op_num_threads = 1  # the threads run whole batches side by side (see the top)
     options.inter_op_num_threads = 1
     # No arena: onnxruntime's CPU arena keeps the peak of every run's activations for the session's
-    # life (580 MB after a 100,000-frame take, two runs side by side); without it each run gives its
-    # memory back, at no measurable cost in speed.
+    # life; without it each run gives its memory back (docs/RESULTS.md, "onnxruntime's CPU arena").
     options.enable_cpu_mem_arena = False
     try:
         session = ort.InferenceSession(path, sess_options=options, providers=["CPUExecutionProvider"])
@@ -176,4 +175,14 @@ def load_model(path_or_name: str, threads: int = 0) -> Denoiser:
     path = model_file(path_or_name)
     if not os.path.isfile(path):
         raise ModelError(f"model file not found: {path}")
-    return _load(path, os.path.getmtime(path), int(threads))
+    denoiser = _load(path, os.path.getmtime(path), int(threads))
+    _loaded[path] = denoiser
+    return denoiser
+
+
+_loaded: dict[str, Denoiser] = {}
+
+
+def loaded_model(path_or_name: str) -> Denoiser | None:
+    """The model already loaded from this file (any thread count), or None: never loads one."""
+    return _loaded.get(model_file(path_or_name))

@@ -1,28 +1,11 @@
 """Operators: thin, each gathers its options and calls one plain function."""
 
-import json
-
 import bpy
 
+from . import blender_io
+from .core.options import shown_fields
+from .prefs import preference_options
 from .props import denoise_options
-
-_OPTION_NAMES = (
-    "model",
-    "strength",
-    "frame_range",
-    "frame_start",
-    "frame_end",
-    "only_selected",
-    "fill_gaps",
-    "enforce_bone_lengths",
-    "keep_original",
-    "joint_map",
-)
-
-
-def _preferences(context):
-    addon = context.preferences.addons.get(__package__)
-    return addon.preferences if addon else None
 
 
 def _any_armature_poll(cls, context) -> bool:
@@ -34,14 +17,10 @@ def _any_armature_poll(cls, context) -> bool:
 
 
 def _armature_poll(cls, context) -> bool:
-    obj = context.active_object
-    if obj is None or obj.type != "ARMATURE":
-        cls.poll_message_set("Select an armature with an action")
-        return False
-    if obj.animation_data is None or obj.animation_data.action is None:
-        cls.poll_message_set(f"Armature {obj.name!r} has no action")
-        return False
-    return True
+    problem = blender_io.armature_action_problem(context.active_object)
+    if problem:
+        cls.poll_message_set(problem)
+    return problem is None
 
 
 @denoise_options
@@ -58,15 +37,20 @@ class ANIM_OT_eld_denoise(bpy.types.Operator):
 
     def invoke(self, context, event):
         settings = context.scene.eld_settings
-        for name in _OPTION_NAMES:
-            if not self.properties.is_property_set(name):
-                setattr(self, name, getattr(settings, name))
+        for f in shown_fields():
+            if not self.properties.is_property_set(f.name):
+                setattr(self, f.name, getattr(settings, f.name))
         return self.execute(context)
 
     def execute(self, context):
+        from .core.options import DenoiseOptions, OptionError
         from .denoise import DenoiseError, denoise_armature, summary_line
 
-        prefs = _preferences(context)
+        try:
+            options = DenoiseOptions(**self.as_keywords(), **preference_options(context))
+        except OptionError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
         wm = context.window_manager
         workspace = context.workspace
         wm.progress_begin(0, 100)
@@ -77,14 +61,7 @@ class ANIM_OT_eld_denoise(bpy.types.Operator):
                 workspace.status_text_set(f"ELD denoise: {stage} ({100 * fraction:.0f}%)")
 
         try:
-            summary = denoise_armature(
-                context.active_object,
-                custom_model_path=prefs.custom_model_path if prefs else "",
-                threads=prefs.onnx_threads if prefs else 0,
-                report=self.report,
-                progress=progress,
-                **self.as_keywords(),
-            )
+            summary = denoise_armature(context.active_object, options, report=self.report, progress=progress)
         except DenoiseError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
@@ -119,36 +96,19 @@ class ANIM_OT_eld_joint_map_from_preset(bpy.types.Operator):
         except DenoiseError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        items = obj.data.eld_joint_map
-        items.clear()
-        for joint in MODEL_JOINTS:
-            item = items.add()
-            item.joint = joint
-            point = joint_map.points.get(joint)
-            item.bone = point.bone if point else ""
-            item.use_tail = bool(point and point.end == "tail")
+        blender_io.store_custom_joint_map(obj, joint_map)
         context.scene.eld_settings.joint_map = "CUSTOM"
         self.report({"INFO"}, f"joint map from {joint_map.name}: {len(joint_map.points)} of {len(MODEL_JOINTS)} mapped")
         return {"FINISHED"}
 
 
-def last_summary(obj) -> dict | None:
-    if obj is None or not getattr(obj, "eld_last_summary", ""):
-        return None
-    try:
-        return json.loads(obj.eld_last_summary)
-    except ValueError:
-        return None
-
-
 def _original_poll(cls, context) -> bool:
-    from .compare import kept_original
-
     obj = context.active_object
-    if obj is None or obj.type != "ARMATURE" or obj.animation_data is None or obj.animation_data.action is None:
-        cls.poll_message_set("Select an armature with an action")
+    problem = blender_io.armature_action_problem(obj)
+    if problem:
+        cls.poll_message_set(problem)
         return False
-    if kept_original(obj) is None:
+    if blender_io.kept_original(obj) is None:
         cls.poll_message_set("No kept original of this action (denoise it with Keep Original on)")
         return False
     return True
@@ -166,9 +126,7 @@ class ANIM_OT_eld_revert(bpy.types.Operator):
         return _original_poll(cls, context)
 
     def execute(self, context):
-        from .compare import revert_to_original
-
-        name = revert_to_original(context.active_object)
+        name = blender_io.revert_to_original(context.active_object)
         self.report({"INFO"}, f"reverted to the original of {name}")
         return {"FINISHED"}
 
@@ -185,9 +143,7 @@ class ANIM_OT_eld_accept(bpy.types.Operator):
         return _original_poll(cls, context)
 
     def execute(self, context):
-        from .compare import accept_cleaned
-
-        accept_cleaned(context.active_object)
+        blender_io.accept_cleaned(context.active_object)
         self.report({"INFO"}, "kept the cleaned action; the original copy is deleted")
         return {"FINISHED"}
 
@@ -206,15 +162,31 @@ class ANIM_OT_eld_select_bone(bpy.types.Operator):
         return _any_armature_poll(cls, context)
 
     def execute(self, context):
-        from .compare import frame_bone_curves
-
         obj = context.active_object
         if self.bone not in obj.pose.bones:
             self.report({"ERROR"}, f"{obj.name!r} has no bone {self.bone!r}")
             return {"CANCELLED"}
-        framed = frame_bone_curves(context, obj, self.bone)
+        blender_io.select_bone_curves(obj, self.bone)
+        framed = _frame_selected_curves(context)
         self.report({"INFO"}, f"selected {self.bone}; framed in {framed} Graph Editor(s)")
         return {"FINISHED"}
+
+
+def _frame_selected_curves(context) -> int:
+    """Frame the selected curves in every Graph Editor of the window; returns how many were framed."""
+    window = context.window
+    if window is None or window.screen is None:
+        return 0
+    framed = 0
+    for area in window.screen.areas:
+        region = next((r for r in area.regions if r.type == "WINDOW"), None) if area.type == "GRAPH_EDITOR" else None
+        if region is None:
+            continue
+        with context.temp_override(window=window, area=area, region=region):
+            if bpy.ops.graph.view_selected.poll():
+                bpy.ops.graph.view_selected()
+                framed += 1
+    return framed
 
 
 classes = (

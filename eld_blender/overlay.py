@@ -2,10 +2,10 @@
 
 The drawing is :func:`draw_curves`, a function of the curves (polylines in graph coordinates with
 a colour each), the view rectangle and the region size, so it draws the same into a Graph Editor
-region (through the draw handler), into an offscreen buffer (tests) and into the batch's pictures
-(:func:`render_png`). The draw handler holds no reference to Blender data: each redraw looks up the
-active armature, its action and the kept original (``Object.eld_original_action``) again, so undo,
-redo, file reload and add-on re-enabling never leave it pointing at freed data.
+region (through the draw handler) and offscreen into the batch's pictures (``plots.render_pixels``).
+The draw handler holds no reference to Blender data: each redraw looks up the active armature, its
+action and the kept original (``Object.eld_original_action``) again, so undo, redo, file reload and
+add-on re-enabling never leave it pointing at freed data.
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
-from .blender_io import action_fcurves, selected_bone_names
+from .blender_io import action_fcurves, curve_keys, kept_original, visible_fcurves
+from .prefs import addon_preferences
 
 
 @dataclass(frozen=True)
@@ -73,13 +74,6 @@ def draw_curves(curves: list[Curve], view: tuple[float, float, float, float], si
 # --- ghost curves for the Graph Editor -----------------------------------------------------------
 
 
-def _keys(fc) -> npt.NDArray[np.float64]:
-    n = len(fc.keyframe_points)
-    co = np.empty(2 * n, dtype=np.float32)
-    fc.keyframe_points.foreach_get("co", co)
-    return co.reshape(n, 2).astype(np.float64)
-
-
 def _display_scale(fc, scene) -> float:
     """The Graph Editor shows rotations in degrees when the scene's rotation unit is degrees."""
     rotation = "rotation_euler" in fc.data_path or fc.data_path.endswith("rotation_axis_angle")
@@ -87,19 +81,6 @@ def _display_scale(fc, scene) -> float:
     if fc.data_path.endswith("rotation_axis_angle") and fc.array_index != 0:
         rotation = False  # the axis is not an angle
     return 180.0 / math.pi if rotation and degrees else 1.0
-
-
-def visible_fcurves(obj, space=None) -> list:
-    """The cleaned action's F-curves the Graph Editor shows: not hidden, and for selected bones when
-    it shows only selected ones."""
-    curves = [fc for fc in action_fcurves(obj) or [] if not fc.hide]
-    dopesheet = getattr(space, "dopesheet", None)
-    if dopesheet is not None and dopesheet.show_only_selected:
-        chosen = selected_bone_names(obj)
-        curves = [
-            fc for fc in curves if not fc.data_path.startswith("pose.bones") or fc.data_path.split('"')[1] in chosen
-        ]
-    return curves
 
 
 #: The original's keys, read once per curve and kept while the same original is shown: a redraw
@@ -117,14 +98,12 @@ def _cached_keys(original, ghost) -> npt.NDArray[np.float64]:
         _ghost_owner[0] = owner
     key = (ghost.data_path, ghost.array_index, len(ghost.keyframe_points))
     if key not in _ghost_keys:
-        _ghost_keys[key] = _keys(ghost)
+        _ghost_keys[key] = curve_keys(ghost).astype(np.float64)
     return _ghost_keys[key]
 
 
 def ghost_curves(obj, frames: tuple[float, float], color, width: float = 1.5, space=None, scene=None) -> list[Curve]:
     """The kept original's curves matching the visible cleaned ones, over ``frames`` (first, last)."""
-    from .compare import kept_original
-
     original = kept_original(obj)
     if original is None:
         return []
@@ -144,101 +123,20 @@ def ghost_curves(obj, frames: tuple[float, float], color, width: float = 1.5, sp
     return out
 
 
-def _preferences():
-    addon = bpy.context.preferences.addons.get(__package__)
-    return addon.preferences if addon else None
-
-
 def draw_handler() -> None:
     """The Graph Editor's draw callback: ghosts of the original behind the cleaned curves."""
     context = bpy.context
     settings = getattr(context.scene, "eld_settings", None)
     obj = context.active_object
     region = context.region
-    if settings is None or not settings.show_compare or region is None:
+    if settings is None or not settings.show_compare or region is None or kept_original(obj) is None:
         return
-    if obj is None or obj.type != "ARMATURE" or getattr(obj, "eld_original_action", None) is None:
-        return
-    if obj.animation_data is None or obj.animation_data.action is None:
-        return
-    prefs = _preferences()
+    prefs = addon_preferences()
     color = tuple(prefs.ghost_color[:3]) + (prefs.ghost_opacity,) if prefs else (0.6, 0.6, 0.6, 0.35)
     xmin, ymin = region.view2d.region_to_view(0, 0)
     xmax, ymax = region.view2d.region_to_view(region.width, region.height)
     curves = ghost_curves(obj, (xmin, xmax), color, prefs.ghost_width if prefs else 1.5, context.space_data)
     draw_curves(curves, (xmin, ymin, xmax, ymax), (region.width, region.height))
-
-
-# --- pictures for the batch ----------------------------------------------------------------------
-
-_gpu_ready = False
-
-
-def ensure_gpu() -> None:
-    """Headless Blender has no GPU context until a render engine has started it once."""
-    global _gpu_ready
-    if _gpu_ready or not bpy.app.background:
-        return
-    import gpu
-
-    try:
-        gpu.types.GPUOffScreen(4, 4).free()
-    except Exception:  # "GPU functions for drawing are not available in background mode"
-        scene = bpy.data.scenes.new("eld_gpu_start")
-        try:
-            scene.render.engine = "BLENDER_WORKBENCH"
-            scene.render.resolution_x = scene.render.resolution_y = 4
-            camera = bpy.data.objects.new("eld_gpu_start", bpy.data.cameras.new("eld_gpu_start"))
-            scene.collection.objects.link(camera)
-            scene.camera = camera
-            with bpy.context.temp_override(scene=scene):
-                bpy.ops.render.render(scene=scene.name)
-        finally:
-            data = scene.camera.data if scene.camera else None
-            if scene.camera:
-                bpy.data.objects.remove(scene.camera)
-            if data:
-                bpy.data.cameras.remove(data)
-            bpy.data.scenes.remove(scene)
-    _gpu_ready = True
-
-
-def render_pixels(curves: list[Curve], view, size: tuple[int, int], background=(1.0, 1.0, 1.0, 1.0)) -> npt.NDArray:
-    """(h, w, 4) float RGBA of :func:`draw_curves` drawn offscreen."""
-    import gpu
-
-    ensure_gpu()
-    offscreen = gpu.types.GPUOffScreen(size[0], size[1])
-    try:
-        with offscreen.bind():
-            framebuffer = gpu.state.active_framebuffer_get()
-            framebuffer.clear(color=background)
-            # A render may leave depth test, culling or scissor on (it does on 4.2): a clean 2D state.
-            gpu.state.viewport_set(0, 0, size[0], size[1])
-            gpu.state.depth_test_set("NONE")
-            gpu.state.depth_mask_set(False)
-            gpu.state.face_culling_set("NONE")
-            gpu.state.scissor_test_set(False)
-            gpu.state.color_mask_set(True, True, True, True)
-            draw_curves(curves, view, size)
-            buffer = framebuffer.read_color(0, 0, size[0], size[1], 4, 0, "FLOAT")
-        buffer.dimensions = size[0] * size[1] * 4
-        return np.array(buffer, dtype=np.float32).reshape(size[1], size[0], 4)
-    finally:
-        offscreen.free()
-
-
-def save_png(pixels: npt.NDArray, path) -> None:
-    """(h, w, 4) float RGBA -> a PNG file, through a Blender image."""
-    height, width = pixels.shape[:2]
-    image = bpy.data.images.new("eld_picture", width, height, alpha=True)
-    try:
-        image.pixels.foreach_set(np.ascontiguousarray(pixels, dtype=np.float32).reshape(-1))
-        image.filepath_raw = str(path)
-        image.file_format = "PNG"
-        image.save()
-    finally:
-        bpy.data.images.remove(image)
 
 
 _handle = None

@@ -8,21 +8,31 @@ first) and saved as PNG: the batch needs no plotting library Blender does not bu
 
 from __future__ import annotations
 
+import bpy
 import numpy as np
 import numpy.typing as npt
 
 from .core.jointset import MODEL_JOINTS
+from .overlay import Curve, draw_curves
+from .prefs import addon_preferences
 
-GHOST = (1.0, 0.55, 0.1, 0.8)  # the add-on preferences' defaults
+GHOST = (1.0, 0.55, 0.1, 0.8)  # the add-on preferences' defaults, where the add-on is not enabled
 CLEANED = (0.1, 0.35, 0.9, 1.0)
 JOINTS = ("lHand", "lShin", "head")
 BAND = (1000, 180)  # pixels per band
 
 
+def _colours() -> tuple[tuple, tuple]:
+    """(original, cleaned) RGBA: the preferences' colours where the add-on is enabled."""
+    prefs = addon_preferences()
+    if prefs is None:
+        return GHOST, CLEANED
+    return tuple(prefs.ghost_color[:3]) + (GHOST[3],), tuple(prefs.cleaned_color[:3]) + (CLEANED[3],)
+
+
 def band_curves(before: npt.NDArray, after: npt.NDArray, joint: str):
     """The two curves of one band and the view rectangle that shows them (frame, height in cm)."""
-    from .overlay import Curve
-
+    ghost, cleaned = _colours()
     j = MODEL_JOINTS.index(joint)
     frames = np.arange(len(before), dtype=np.float64)
     heights = np.concatenate([before[:, j, 1], after[:, j, 1]])
@@ -31,16 +41,14 @@ def band_curves(before: npt.NDArray, after: npt.NDArray, joint: str):
     margin = 0.08 * max(high - low, 1e-3)
     view = (0.0, low - margin, float(max(len(before) - 1, 1)), high + margin)
     curves = [
-        Curve(np.stack([frames, before[:, j, 1]], axis=-1), GHOST, 1.5),
-        Curve(np.stack([frames, after[:, j, 1]], axis=-1), CLEANED, 2.0),
+        Curve(np.stack([frames, before[:, j, 1]], axis=-1), ghost, 1.5),
+        Curve(np.stack([frames, after[:, j, 1]], axis=-1), cleaned, 2.0),
     ]
     return curves, view
 
 
 def before_after_png(before: npt.NDArray, after: npt.NDArray, path) -> None:
     """(frames, 22, 3) Y-up model joints before and after -> a PNG of three bands."""
-    from .overlay import render_pixels, save_png
-
     bands = []
     for joint in JOINTS:
         curves, view = band_curves(np.asarray(before), np.asarray(after), joint)
@@ -48,3 +56,73 @@ def before_after_png(before: npt.NDArray, after: npt.NDArray, path) -> None:
         pixels[:2] = (0.7, 0.7, 0.7, 1.0)  # a thin rule between bands
         bands.append(pixels)
     save_png(np.concatenate(bands[::-1], axis=0), path)  # image rows start at the bottom
+
+
+_gpu_ready = False
+
+
+def ensure_gpu() -> None:
+    """Headless Blender has no GPU context until a render engine has started it once."""
+    global _gpu_ready
+    if _gpu_ready or not bpy.app.background:
+        return
+    import gpu
+
+    try:
+        gpu.types.GPUOffScreen(4, 4).free()
+    except Exception:  # "GPU functions for drawing are not available in background mode"
+        scene = bpy.data.scenes.new("eld_gpu_start")
+        try:
+            scene.render.engine = "BLENDER_WORKBENCH"
+            scene.render.resolution_x = scene.render.resolution_y = 4
+            camera = bpy.data.objects.new("eld_gpu_start", bpy.data.cameras.new("eld_gpu_start"))
+            scene.collection.objects.link(camera)
+            scene.camera = camera
+            with bpy.context.temp_override(scene=scene):
+                bpy.ops.render.render(scene=scene.name)
+        finally:
+            data = scene.camera.data if scene.camera else None
+            if scene.camera:
+                bpy.data.objects.remove(scene.camera)
+            if data:
+                bpy.data.cameras.remove(data)
+            bpy.data.scenes.remove(scene)
+    _gpu_ready = True
+
+
+def render_pixels(curves: list[Curve], view, size: tuple[int, int], background=(1.0, 1.0, 1.0, 1.0)) -> npt.NDArray:
+    """(h, w, 4) float RGBA of :func:`draw_curves` drawn offscreen."""
+    import gpu
+
+    ensure_gpu()
+    offscreen = gpu.types.GPUOffScreen(size[0], size[1])
+    try:
+        with offscreen.bind():
+            framebuffer = gpu.state.active_framebuffer_get()
+            framebuffer.clear(color=background)
+            # A render may leave depth test, culling or scissor on (it does on 4.2): a clean 2D state.
+            gpu.state.viewport_set(0, 0, size[0], size[1])
+            gpu.state.depth_test_set("NONE")
+            gpu.state.depth_mask_set(False)
+            gpu.state.face_culling_set("NONE")
+            gpu.state.scissor_test_set(False)
+            gpu.state.color_mask_set(True, True, True, True)
+            draw_curves(curves, view, size)
+            buffer = framebuffer.read_color(0, 0, size[0], size[1], 4, 0, "FLOAT")
+        buffer.dimensions = size[0] * size[1] * 4
+        return np.array(buffer, dtype=np.float32).reshape(size[1], size[0], 4)
+    finally:
+        offscreen.free()
+
+
+def save_png(pixels: npt.NDArray, path) -> None:
+    """(h, w, 4) float RGBA -> a PNG file, through a Blender image."""
+    height, width = pixels.shape[:2]
+    image = bpy.data.images.new("eld_picture", width, height, alpha=True)
+    try:
+        image.pixels.foreach_set(np.ascontiguousarray(pixels, dtype=np.float32).reshape(-1))
+        image.filepath_raw = str(path)
+        image.file_format = "PNG"
+        image.save()
+    finally:
+        bpy.data.images.remove(image)

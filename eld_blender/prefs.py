@@ -53,5 +53,20 @@ class EldPreferences(bpy.types.AddonPreferences):
             box.prop(self, name)
 
 
+def addon_preferences(context=None) -> EldPreferences | None:
+    """This add-on's preferences (None where it is not enabled, as in a batch that registered it)."""
+    addon = (context or bpy.context).preferences.addons.get(__package__)
+    return addon.preferences if addon else None
+
+
+def preference_options(context=None) -> dict:
+    """The denoise options that the preferences give (see core.options.DenoiseOptions)."""
+    prefs = addon_preferences(context)
+    if prefs is None:
+        return {}
+    path = bpy.path.abspath(prefs.custom_model_path) if prefs.custom_model_path else ""
+    return dict(custom_model_path=path, threads=prefs.onnx_threads)
+
+
 classes = (EldPreferences,)
 register, unregister = bpy.utils.register_classes_factory(classes)

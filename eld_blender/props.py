@@ -2,72 +2,28 @@
 
 import bpy
 
-from .core.jointmaps import PRESETS
 from .core.jointset import MODEL_JOINTS
+from .core.options import shown_fields
 
-MODEL_ITEMS = [
-    ("eld", "ELD", "The shipped default model (adaptive smoothing, heading, mask input)"),
-    ("eld_paper", "ELD (paper)", "The paper's configuration, for comparison"),
-    ("CUSTOM", "Custom File", "The model file set in the add-on preferences"),
-]
-RANGE_ITEMS = [
-    ("ACTION", "Whole Action", "Every keyed frame of the action"),
-    ("SCENE", "Scene Range", "The scene's start and end frames"),
-    ("CUSTOM", "Custom", "The frames given below"),
-]
-JOINT_MAP_ITEMS = (
-    [("AUTO", "Automatic", "The preset that matches the most bones")]
-    + [
-        (
-            name,
-            name.replace("_", " ").upper() if name == "cmu_bvh" else name.title(),
-            f"Bone names of the {name} preset",
-        )
-        for name in PRESETS
-    ]
-    + [("CUSTOM", "Custom", "The map stored on this armature")]
-)
+
+def _property(f):
+    """The bpy property of one :class:`DenoiseOptions` field."""
+    meta = f.metadata
+    common = dict(name=meta["label"], description=meta["description"], default=f.default)
+    if "items" in meta:
+        return bpy.props.EnumProperty(items=list(meta["items"]), **common)
+    if isinstance(f.default, bool):
+        return bpy.props.BoolProperty(**common)
+    if isinstance(f.default, float):
+        return bpy.props.FloatProperty(min=meta["low"], max=meta["high"], subtype=meta.get("subtype", "NONE"), **common)
+    return bpy.props.IntProperty(**common)
 
 
 def denoise_options(cls):
-    """Add the operator's options to a class (the operator and the scene settings share them)."""
+    """Add the shown options to a class (the operator and the scene settings share them)."""
     if "__annotations__" not in cls.__dict__:
         cls.__annotations__ = {}
-    cls.__annotations__.update(
-        model=bpy.props.EnumProperty(name="Model", items=MODEL_ITEMS, default="eld"),
-        strength=bpy.props.FloatProperty(
-            name="Strength",
-            description="Blend between the original (0) and the cleaned motion (1)",
-            default=1.0,
-            min=0.0,
-            max=1.0,
-            subtype="FACTOR",
-        ),
-        frame_range=bpy.props.EnumProperty(name="Frames", items=RANGE_ITEMS, default="ACTION"),
-        frame_start=bpy.props.IntProperty(name="Start", default=1),
-        frame_end=bpy.props.IntProperty(name="End", default=250),
-        only_selected=bpy.props.BoolProperty(
-            name="Selected Bones Only",
-            description="Write only the selected bones (the others keep their keys)",
-            default=False,
-        ),
-        fill_gaps=bpy.props.BoolProperty(
-            name="Fill Gaps",
-            description="Missing keys, NaN keys, spikes and stretched bones go in as missing, for the model to fill",
-            default=True,
-        ),
-        enforce_bone_lengths=bpy.props.BoolProperty(
-            name="Enforce Bone Lengths",
-            description="Put cleaned joints back at the rest pose's bone lengths",
-            default=True,
-        ),
-        keep_original=bpy.props.BoolProperty(
-            name="Keep Original",
-            description="Keep a copy of the action as it was (fake user), to compare and revert",
-            default=True,
-        ),
-        joint_map=bpy.props.EnumProperty(name="Joint Map", items=JOINT_MAP_ITEMS, default="AUTO"),
-    )
+    cls.__annotations__.update({f.name: _property(f) for f in shown_fields()})
     return cls
 
 

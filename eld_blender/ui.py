@@ -2,8 +2,10 @@
 
 import bpy
 
+from .blender_io import armature_action_problem, kept_original, last_summary, scene_fps
+from .core.options import shown_fields
 from .core.rates import MAX_FPS, MIN_FPS
-from .ops import last_summary
+from .prefs import preference_options
 
 
 def _joint_map_status(layout, obj, preset: str) -> None:
@@ -22,40 +24,24 @@ def _joint_map_status(layout, obj, preset: str) -> None:
         layout.label(text="Missing: " + ", ".join(resolved.missing[:6]) + (" ..." if len(resolved.missing) > 6 else ""))
 
 
-_model_labels: dict[tuple, tuple[str, str]] = {}
-
-
-def _model_text(path: str, threads: int) -> tuple[str, str]:
-    """(text, icon) describing a model; cached per file and modification time, failures included,
-    so a redraw never loads a model twice (the session itself is shared with the operator)."""
+def _model_label(layout, model: str, context) -> None:
+    """The model's name and version once it has run; a draw never loads one."""
     import os
 
-    from .inference import ModelError, load_model, model_file
+    from .inference import loaded_model, model_file
 
-    file = model_file(path)
-    try:
-        key = (file, os.path.getmtime(file), threads)
-    except OSError:
-        return f"model file not found: {file}", "ERROR"
-    if key not in _model_labels:
-        try:
-            denoiser = load_model(path, threads)
-            text = f"Model: {denoiser.name} {denoiser.version} ({denoiser.settings.window}-frame windows)"
-            _model_labels[key] = (text, "NONE")
-        except ModelError as exc:
-            _model_labels[key] = (str(exc), "ERROR")
-    return _model_labels[key]
-
-
-def _model_label(layout, model: str, context) -> None:
-    addon = context.preferences.addons.get(__package__)
-    prefs = addon.preferences if addon else None
-    path = bpy.path.abspath(prefs.custom_model_path) if (prefs and model == "CUSTOM") else model
-    if model == "CUSTOM" and not path:
+    path = preference_options(context).get("custom_model_path", "") if model == "CUSTOM" else model
+    if not path:
         layout.label(text="No custom model file set in the preferences", icon="ERROR")
         return
-    text, icon = _model_text(path, prefs.onnx_threads if prefs else 0)
-    layout.label(text=text, icon=icon)
+    if not os.path.isfile(model_file(path)):
+        layout.label(text=f"Model file not found: {model_file(path)}", icon="ERROR")
+        return
+    denoiser = loaded_model(path)
+    if denoiser is None:
+        layout.label(text=f"Model: {os.path.basename(model_file(path))} (loaded when it first runs)")
+    else:
+        layout.label(text=f"Model: {denoiser.name} {denoiser.version} ({denoiser.settings.window}-frame windows)")
 
 
 def draw_denoise_panel(layout, context) -> None:
@@ -64,16 +50,15 @@ def draw_denoise_panel(layout, context) -> None:
     if obj is None or obj.type != "ARMATURE":
         layout.label(text="Select an armature", icon="ARMATURE_DATA")
         return
-    action = obj.animation_data.action if obj.animation_data else None
     col = layout.column(align=True)
     col.label(text=f"Armature: {obj.name}", icon="ARMATURE_DATA")
-    if action is None:
+    if armature_action_problem(obj):
         col.label(text="No action", icon="ERROR")
     else:
+        action = obj.animation_data.action
         start, end = action.frame_range
-        scene = context.scene
         col.label(text=f"Action: {action.name}", icon="ACTION")
-        fps = scene.render.fps / scene.render.fps_base
+        fps = scene_fps(context.scene)
         col.label(text=f"Frames {int(start)}-{int(end)} at {fps:.4g} fps")
         if not MIN_FPS <= fps <= MAX_FPS:
             col.label(text="Rate outside 23.976-240 fps: not cleaned", icon="ERROR")
@@ -97,8 +82,9 @@ def draw_denoise_panel(layout, context) -> None:
             row.label(text=item.joint)
             row.prop_search(item, "bone", obj.data, "bones", text="")
             row.prop(item, "use_tail", text="Tail")
-    for name in ("only_selected", "fill_gaps", "enforce_bone_lengths", "keep_original"):
-        layout.prop(settings, name)
+    for f in shown_fields():  # the switches, each as the options define it
+        if isinstance(f.default, bool):
+            layout.prop(settings, f.name)
     layout.operator("anim.eld_denoise", icon="MOD_SMOOTH")
 
     summary = last_summary(obj)
@@ -117,10 +103,8 @@ def draw_denoise_panel(layout, context) -> None:
 
 def draw_compare_panel(layout, context, most_changed: int = 5) -> None:
     """Compare with the original: the toggle, the most changed bones, revert and accept."""
-    from .compare import kept_original
-
     obj = context.active_object
-    if obj is None or obj.type != "ARMATURE" or obj.animation_data is None or kept_original(obj) is None:
+    if kept_original(obj) is None:
         layout.label(text="No kept original of this action: denoise with Keep Original on", icon="INFO")
         return
     layout.prop(context.scene.eld_settings, "show_compare")

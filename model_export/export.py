@@ -23,12 +23,9 @@ from .model import ELDConfig, build, load_weights
 
 INPUT_NAME, OUTPUT_NAME = "motion", "denoised"
 PARITY_BATCHES = (1, 2, 37)
-#: Inference windows start every 100 frames (20 frames of cross-fade between 120-frame windows).
-#: Measured on the validation subjects' takes (09, 12): RMSE within 0.4% of an 80-frame hop under
-#: every protocol (SNR 10/20 dB, gaps, 1 cm jitter, spikes, occlusion; 0.1% or better but at
-#: SNR 10 dB), with 20% fewer windows to run; a 110-frame hop is 1% worse at SNR 10 dB. (Earlier, on
-#: the test subjects: 80 within 0.6% of 60, and a 120-frame hop, no overlap, 7% worse at SNR 10 dB.)
-#: Training samples its windows independently of this.
+#: Inference windows start every 100 frames (20 frames of cross-fade between 120-frame windows):
+#: as good as a smaller hop on the validation subjects for fewer windows (docs/RESULTS.md, "Inference
+#: hop"). Training samples its windows independently of this.
 INFERENCE_HOP = 100
 PARITY_ATOL = 1e-4
 

@@ -71,10 +71,7 @@ def _fmt(v, digits=2):
     return "-" if v is None else f"{v:.{digits}f}"
 
 
-def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
-    idx = _index(records)
-    types = [t for t in ("boxing", "walking", "everyday", "dancing", "running/jumping") if any(k[1] == t for k in idx)]
-    protocols = list(dict.fromkeys(r["protocol"] for r in records))
+def _header(idx: dict, types: list[str], protocols: list[str], glitches: dict) -> list[str]:
     lines = [
         "# Results on the held-out test subjects (02 and 05)",
         "",
@@ -87,7 +84,6 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
         "are the raw network outputs. Gaps are filled linearly for `noisy` and the smoothers.",
         "",
     ]
-    glitches = {t: idx.get((protocols[0], t, "noisy"), {}).get("glitch_frames") for t in [*types, "all"]}
     if any(glitches.values()):
         frames = {t: idx[(protocols[0], t, "noisy")]["frames"] for t in glitches if glitches[t]}
         lines += [
@@ -98,42 +94,29 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
             + ". The RMSE over every frame follows the cell-by-cell comparison below.",
             "",
         ]
+    return lines
 
-    def table(metric, title, prots):
-        out = [
-            f"## {title}",
-            "",
-            "| method | " + " | ".join(f"{t} {p}" for t in types for p in prots) + " |",
-            "|---|" + "---|" * (len(types) * len(prots)),
-        ]
-        methods = ["noisy", *CLASSICAL, *LEARNED]
-        for m in methods:
-            row = []
-            for t in types:
-                for p in prots:
-                    r = idx.get((p, t, m))
-                    row.append(_fmt(None if r is None else r[metric]))
-            if any(c != "-" for c in row):
-                out.append(f"| {m} | " + " | ".join(row) + " |")
-        return out + [""]
 
-    snr = [p for p in protocols if p.startswith("snr")]
-    gap = [p for p in protocols if p.startswith("gap")]
-    real = [p for p in protocols if p in ("jitter1cm", "spikes", "occlusion")]
-    lines += table("rmse_cm", "Table 1: RMSE, jitter at SNR 1, 10, 20 dB", snr)
-    lines += table("ble_cm", "Table 2: BLE, jitter at SNR 1, 10, 20 dB", snr)
-    lines += table("rmse_cm", "Table 3: RMSE, left knee (lShin) missing N of every 120 frames, SNR 20", gap)
-    lines += table("masked_rmse_cm", "Table 3b: RMSE over the missing knee only", gap)
-    lines += table("ble_cm", "Table 4: BLE, left-knee gaps, SNR 20", gap)
-    lines += table(
-        "rmse_cm",
-        "Realistic corruptions: 1 cm jitter; 0.5 cm jitter + 20 cm spikes; 0.5 cm jitter + random occlusions",
-        real,
-    )
-    lines += table("accel_error", "Acceleration error (m/s^2), realistic corruptions", real)
+def _table(idx: dict, types: list[str], metric: str, title: str, prots: list[str]) -> list[str]:
+    out = [
+        f"## {title}",
+        "",
+        "| method | " + " | ".join(f"{t} {p}" for t in types for p in prots) + " |",
+        "|---|" + "---|" * (len(types) * len(prots)),
+    ]
+    for m in ["noisy", *CLASSICAL, *LEARNED]:
+        row = []
+        for t in types:
+            for p in prots:
+                r = idx.get((p, t, m))
+                row.append(_fmt(None if r is None else r[metric]))
+        if any(c != "-" for c in row):
+            out.append(f"| {m} | " + " | ".join(row) + " |")
+    return out + [""]
 
-    # Paper ratios
-    lines += [
+
+def _paper_ratios(idx: dict) -> list[str]:
+    lines = [
         "## Against the paper: ratios between methods",
         "",
         "The paper's units are not stated (its data is normalised), so methods are compared by ratio. "
@@ -157,10 +140,11 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
                 lines.append(
                     f"| {key} | {motion} | {setting} | {eld / bra:.2f} | {eld / erd:.2f} | {_fmt(r1)} | {_fmt(r2)} |"
                 )
-    lines.append("")
+    return lines + [""]
 
-    # Who wins
-    lines += [
+
+def _who_wins(idx: dict, types: list[str], protocols: list[str]) -> tuple[list[str], int]:
+    lines = [
         "## Does `eld` beat the best classical baseline?",
         "",
         "| protocol | motion | best classical | RMSE | eld RMSE | eld_paper RMSE | eld wins |",
@@ -193,60 +177,95 @@ def build(records: list[dict], checkpoints: dict[str, dict]) -> str:
             + ".",
             "",
         ]
+    return lines, total
 
+
+def _every_frame(idx: dict, types: list[str], protocols: list[str], real: list[str], glitches, total) -> list[str]:
+    title = "RMSE over every frame, the reference's glitches included (realistic corruptions)"
+    lines = _table(idx, types, "rmse_every_frame_cm", title, real)
+    lines += ["| protocol | motion | best classical | RMSE | eld RMSE | eld wins |", "|---|---|---|---|---|---|"]
+    for p in real:
+        for t in [t for t in (*types, "all") if glitches.get(t)]:
+            best = _best_classical(idx, p, t, "rmse_every_frame_cm")
+            eld = idx[(p, t, "eld")]["rmse_every_frame_cm"]
+            lines.append(f"| {p} | {t} | {best[1]} | {best[0]:.2f} | {eld:.2f} | {'yes' if eld < best[0] else 'no'} |")
+    every = sum(
+        idx[(p, t, "eld")]["rmse_every_frame_cm"] < _best_classical(idx, p, t, "rmse_every_frame_cm")[0]
+        for p in protocols
+        for t in (*types, "all")
+        if (p, t, "eld") in idx
+    )
+    return lines + [
+        "",
+        f"Scored on every frame, `eld` beats the best classical baseline in {every} of {total} cells.",
+        "",
+    ]
+
+
+def _fast_motion(idx: dict) -> list[str]:
+    lines = [
+        "## Fast motion kept (boxing, 02_05): peak wrist speed of the cleaned take / of the clean take",
+        "",
+        "| protocol | " + " | ".join(["noisy", *CLASSICAL[:3], *LEARNED]) + " |",
+        "|---|" + "---|" * (4 + len(LEARNED)),
+    ]
+    for p in ("snr20", "jitter1cm"):
+        row = [
+            _fmt(idx.get((p, "boxing", m), {}).get("peak_speed_ratio"), 3) for m in ["noisy", *CLASSICAL[:3], *LEARNED]
+        ]
+        lines.append(f"| {p} | " + " | ".join(row) + " |")
+    return lines + [""]
+
+
+def _training_time(checkpoints: dict[str, dict]) -> list[str]:
+    lines = [
+        "## Training time per epoch (this 2-core CPU) beside the paper's Table 5 (an RTX 3070)",
+        "",
+        "| model | windows per epoch | s/epoch here | epochs | paper s/epoch (ELD, BRA, ERD by motion) |",
+        "|---|---|---|---|---|",
+    ]
+    paper = "; ".join(f"{k} {v[0]}/{v[1]}/{v[2]}" for k, v in PAPER_EPOCH_S.items())
+    for name, ck in checkpoints.items():
+        seconds = ck["epoch_seconds"]
+        hop = ck["training"].get("hop") or TRAINING[ck["config_name"]]["hop"]
+        lines.append(
+            f"| {name} | windows every {hop} frames | {sum(seconds) / len(seconds):.1f} | {len(seconds)} | {paper} |"
+        )
+    return lines + [""]
+
+
+REALISTIC_TITLE = "Realistic corruptions: 1 cm jitter; 0.5 cm jitter + 20 cm spikes; 0.5 cm jitter + random occlusions"
+
+
+def report_tables(records: list[dict], checkpoints: dict[str, dict]) -> str:
+    """The tables at the source rate, section by section."""
+    idx = _index(records)
+    types = [t for t in ("boxing", "walking", "everyday", "dancing", "running/jumping") if any(k[1] == t for k in idx)]
+    protocols = list(dict.fromkeys(r["protocol"] for r in records))
+    glitches = {t: idx.get((protocols[0], t, "noisy"), {}).get("glitch_frames") for t in [*types, "all"]}
+    snr = [p for p in protocols if p.startswith("snr")]
+    gap = [p for p in protocols if p.startswith("gap")]
+    real = [p for p in protocols if p in ("jitter1cm", "spikes", "occlusion")]
+    lines = _header(idx, types, protocols, glitches)
+    for metric, title, prots in (
+        ("rmse_cm", "Table 1: RMSE, jitter at SNR 1, 10, 20 dB", snr),
+        ("ble_cm", "Table 2: BLE, jitter at SNR 1, 10, 20 dB", snr),
+        ("rmse_cm", "Table 3: RMSE, left knee (lShin) missing N of every 120 frames, SNR 20", gap),
+        ("masked_rmse_cm", "Table 3b: RMSE over the missing knee only", gap),
+        ("ble_cm", "Table 4: BLE, left-knee gaps, SNR 20", gap),
+        ("rmse_cm", REALISTIC_TITLE, real),
+        ("accel_error", "Acceleration error (m/s^2), realistic corruptions", real),
+    ):  # fmt: skip
+        lines += _table(idx, types, metric, title, prots)
+    lines += _paper_ratios(idx)
+    wins, total = _who_wins(idx, types, protocols)
+    lines += wins
     if any(glitches.values()) and all("rmse_every_frame_cm" in r for r in records):
-        lines += table(
-            "rmse_every_frame_cm",
-            "RMSE over every frame, the reference's glitches included (realistic corruptions)",
-            real,
-        )
-        lines += ["| protocol | motion | best classical | RMSE | eld RMSE | eld wins |", "|---|---|---|---|---|---|"]
-        for p in real:
-            for t in [t for t in (*types, "all") if glitches.get(t)]:
-                best = _best_classical(idx, p, t, "rmse_every_frame_cm")
-                eld = idx[(p, t, "eld")]["rmse_every_frame_cm"]
-                lines.append(
-                    f"| {p} | {t} | {best[1]} | {best[0]:.2f} | {eld:.2f} | {'yes' if eld < best[0] else 'no'} |"
-                )
-        every = sum(
-            idx[(p, t, "eld")]["rmse_every_frame_cm"] < _best_classical(idx, p, t, "rmse_every_frame_cm")[0]
-            for p in protocols
-            for t in (*types, "all")
-            if (p, t, "eld") in idx
-        )
-        lines += ["", f"Scored on every frame, `eld` beats the best classical baseline in {every} of {total} cells."]
-        lines.append("")
-
-    fast = [r for r in records if r["motion_type"] == "boxing" and r["protocol"] in ("snr20", "jitter1cm")]
-    if fast:
-        lines += [
-            "## Fast motion kept (boxing, 02_05): peak wrist speed of the cleaned take / of the clean take",
-            "",
-            "| protocol | " + " | ".join(["noisy", *CLASSICAL[:3], *LEARNED]) + " |",
-            "|---|" + "---|" * (4 + len(LEARNED)),
-        ]
-        for p in ("snr20", "jitter1cm"):
-            row = [
-                _fmt(idx.get((p, "boxing", m), {}).get("peak_speed_ratio"), 3)
-                for m in ["noisy", *CLASSICAL[:3], *LEARNED]
-            ]
-            lines.append(f"| {p} | " + " | ".join(row) + " |")
-        lines.append("")
-
+        lines += _every_frame(idx, types, protocols, real, glitches, total)
+    if any(r["motion_type"] == "boxing" and r["protocol"] in ("snr20", "jitter1cm") for r in records):
+        lines += _fast_motion(idx)
     if checkpoints:
-        lines += [
-            "## Training time per epoch (this 2-core CPU) beside the paper's Table 5 (an RTX 3070)",
-            "",
-            "| model | windows per epoch | s/epoch here | epochs | paper s/epoch (ELD, BRA, ERD by motion) |",
-            "|---|---|---|---|---|",
-        ]
-        paper = "; ".join(f"{k} {v[0]}/{v[1]}/{v[2]}" for k, v in PAPER_EPOCH_S.items())
-        for name, ck in checkpoints.items():
-            seconds = ck["epoch_seconds"]
-            hop = ck["training"].get("hop") or TRAINING[ck["config_name"]]["hop"]
-            mean = sum(seconds) / len(seconds)
-            lines.append(f"| {name} | windows every {hop} frames | {mean:.1f} | {len(seconds)} | {paper} |")
-        lines.append("")
+        lines += _training_time(checkpoints)
     return "\n".join(lines) + "\n"
 
 
@@ -368,7 +387,7 @@ def training_records() -> dict[str, dict]:
 def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     records = json.loads(Path(argv[0]).read_text())
-    text = build(at_source_rate(records), training_records()) + "\n" + rates_section(records)
+    text = report_tables(at_source_rate(records), training_records()) + "\n" + rates_section(records)
     out = Path(argv[1])
     previous = out.read_text() if out.exists() else ""
     marker = "<!-- reading -->"

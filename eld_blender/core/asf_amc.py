@@ -54,28 +54,21 @@ def _sections(text: str) -> dict[str, list[list[str]]]:
     return sections
 
 
-def parse_asf(text: str, source: str = "") -> Skeleton:
-    sec = _sections(text)
-    for needed in ("root", "bonedata", "hierarchy"):
-        if needed not in sec:
-            raise ASFError(f"{source or 'ASF'}: no :{needed} section")
+def _units_to_cm(sec: dict, source: str) -> float:
     length_unit = 1.0
     for row in sec.get("units", []):
         if row[0] == "length":
             length_unit = float(row[1])
         if row[0] == "angle" and row[1].lower().startswith("rad"):
             raise ASFError(f"{source}: radians are not supported")
-    to_cm = INCH_CM / length_unit
+    return INCH_CM / length_unit
 
-    root = {row[0]: row[1:] for row in sec["root"]}
-    root_order = [t.upper() for t in root.get("order", "TX TY TZ RX RY RZ".split())]
-    root_axis = root.get("axis", ["XYZ"])[0].upper()
-    root_position = np.array([float(v) for v in root.get("position", [0, 0, 0])]) * to_cm
-    root_c = _euler_deg([float(v) for v in root.get("orientation", [0, 0, 0])], root_axis)
 
+def _bones(rows: list[list[str]], to_cm: float, source: str) -> dict[str, dict]:
+    """The :bonedata section: per bone its dof, axis (matrix), direction and length (cm)."""
     bones: dict[str, dict] = {}
     current: dict | None = None
-    for row in sec["bonedata"]:
+    for row in rows:
         key = row[0]
         if key == "begin":
             current = {"dof": [], "axis": np.eye(3), "direction": np.zeros(3), "length": 0.0}
@@ -95,17 +88,19 @@ def parse_asf(text: str, source: str = "") -> Skeleton:
                 current["axis"] = _euler_deg([float(v) for v in row[1:4]], row[4].upper())
             elif key == "dof":
                 current["dof"] = [d.lower() for d in row[1:]]
+    return bones
 
+
+def _hierarchy_order(rows: list[list[str]], bones: dict, source: str) -> tuple[list[str], dict[str, str | None]]:
+    """The bones depth first (parents before children, file order kept) and each one's parent."""
     children: dict[str, list[str]] = {}
-    for row in sec["hierarchy"]:
-        if row[0] in ("begin", "end"):
-            continue
-        children.setdefault(row[0], []).extend(row[1:])
-
+    for row in rows:
+        if row[0] not in ("begin", "end"):
+            children.setdefault(row[0], []).extend(row[1:])
     order: list[str] = []
     parent_of: dict[str, str | None] = {"root": None}
     queue = ["root"]
-    while queue:  # depth first, parents before children, file order kept
+    while queue:
         name = queue.pop(0)
         order.append(name)
         kids = children.get(name, [])
@@ -114,53 +109,62 @@ def parse_asf(text: str, source: str = "") -> Skeleton:
                 raise ASFError(f"{source}: hierarchy names unknown bone {kid!r}")
             parent_of[kid] = name
         queue[0:0] = kids
+    return order, parent_of
+
+
+def _dof_channels(i, name, dofs, rot_cols, pos_cols, channel_names, source) -> str:
+    """Number one bone's channels; returns its rotation order (unrotated axes last)."""
+    rot_letters = ""
+    for dof in dofs:
+        axis = "xyz".index(dof[1])
+        col = len(channel_names)
+        if dof[0] == "r":
+            rot_cols[i, axis] = col
+            rot_letters += dof[1].upper()
+        elif dof[0] == "t":
+            pos_cols[i, axis] = col
+        else:
+            raise ASFError(f"{source}: unsupported dof {dof!r} on {name}")
+        channel_names.append(f"{name}:{dof}")
+    return rot_letters + "".join(a for a in "XYZ" if a not in rot_letters)
+
+
+def parse_asf(text: str, source: str = "") -> Skeleton:
+    sec = _sections(text)
+    for needed in ("root", "bonedata", "hierarchy"):
+        if needed not in sec:
+            raise ASFError(f"{source or 'ASF'}: no :{needed} section")
+    to_cm = _units_to_cm(sec, source)
+    root = {row[0]: row[1:] for row in sec["root"]}
+    root_order = [t.upper() for t in root.get("order", "TX TY TZ RX RY RZ".split())]
+    root_position = np.array([float(v) for v in root.get("position", [0, 0, 0])]) * to_cm
+    root_c = _euler_deg([float(v) for v in root.get("orientation", [0, 0, 0])], root.get("axis", ["XYZ"])[0].upper())
+    bones = _bones(sec["bonedata"], to_cm, source)
+    order, parent_of = _hierarchy_order(sec["hierarchy"], bones, source)
 
     index = {name: i for i, name in enumerate(order)}
     n = len(order)
     parents = np.array([-1 if parent_of[nm] is None else index[parent_of[nm]] for nm in order], dtype=np.int64)
-    offsets = np.zeros((n, 3))
-    rest = np.zeros((n, 3, 3))
-    tails = np.zeros((n, 3))
-    rot_cols = -np.ones((n, 3), dtype=np.int64)
-    pos_cols = -np.ones((n, 3), dtype=np.int64)
+    offsets, rest, tails = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3))
+    rot_cols, pos_cols = -np.ones((n, 3), dtype=np.int64), -np.ones((n, 3), dtype=np.int64)
     rot_orders: list[str] = []
     channel_names: list[str] = []
-    axis_of = {"root": root_c}
-    for name, bone in bones.items():
-        axis_of[name] = bone["axis"]
-
+    axis_of = {"root": root_c, **{name: bone["axis"] for name, bone in bones.items()}}
     for i, name in enumerate(order):
         c = axis_of[name]
         if name == "root":
-            offsets[i] = root_position
-            rest[i] = root_c
-            dofs = [t.lower() for t in root_order]
+            offsets[i], rest[i], dofs = root_position, root_c, [t.lower() for t in root_order]
         else:
             p = parent_of[name]
             c_parent_inv = axis_of[p].T
             rest[i] = c_parent_inv @ c
             if p != "root":
-                pb = bones[p]
-                offsets[i] = c_parent_inv @ (pb["direction"] * pb["length"])
+                offsets[i] = c_parent_inv @ (bones[p]["direction"] * bones[p]["length"])
             dofs = bones[name]["dof"]
             tails[i] = c.T @ (bones[name]["direction"] * bones[name]["length"])
-        rot_letters = ""
-        for dof in dofs:
-            axis = "xyz".index(dof[1])
-            col = len(channel_names)
-            if dof[0] == "r":
-                rot_cols[i, axis] = col
-                rot_letters += dof[1].upper()
-            elif dof[0] == "t":
-                pos_cols[i, axis] = col
-            else:
-                raise ASFError(f"{source}: unsupported dof {dof!r} on {name}")
-            channel_names.append(f"{name}:{dof}")
-        full = rot_letters + "".join(a for a in "XYZ" if a not in rot_letters)
-        rot_orders.append(full)
+        rot_orders.append(_dof_channels(i, name, dofs, rot_cols, pos_cols, channel_names, source))
         if np.linalg.norm(tails[i]) <= 1e-3:
             tails[i] = [0.0, 0.1, 0.0]
-
     return Skeleton(
         joint_names=tuple(order),
         parents=parents,

@@ -59,113 +59,138 @@ def read_bvh_text(path: str | os.PathLike) -> str:
     return text.replace("\r\n", "\n").replace("\r", "\n") if "\r" in text else text
 
 
-def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Motion:
-    """Parse BVH text. ``drop_first_frame`` drops frame 0 (the CMU conversion's added T-pose)."""
-    where = source or "BVH"  # what every message starts with
-    motion_at = text.find("MOTION")  # offsets into the text, not copies of it: a long take's text is 100s of MB
-    if motion_at < 0:
-        raise BVHError(f"{where}: no MOTION section")
-    tokens = text[:motion_at].split()
-    if not tokens or tokens[0] != "HIERARCHY":
-        raise BVHError(f"{where}: does not start with HIERARCHY")
+class _Hierarchy:
+    """Reads the HIERARCHY tokens: joints, their offsets, channels and end sites."""
 
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: dict[int, list[float]] = {}
-    orders: dict[int, str] = {}
-    rot_cols: dict[int, list[int]] = {}
-    pos_cols: dict[int, list[int]] = {}
-    channel_names: list[str] = []
-    end_sites: dict[int, list[float]] = {}
-    stack: list[int] = []
-    pending_end = False
-    i = 1
-    try:
-        while i < len(tokens):
-            tok = tokens[i]
-            if tok in ("ROOT", "JOINT"):
-                name = tokens[i + 1]
-                if len(stack) >= MAX_DEPTH:
-                    raise BVHError(f"{where}: joints nested deeper than {MAX_DEPTH} (at {_shown(name)})")
-                base, n = name, 1
-                while name in names:  # duplicate names exist in the wild; Blender suffixes .001 too
-                    name, n = f"{base}.{n:03d}", n + 1
-                names.append(name)
-                parents.append(stack[-1] if stack else -1)
-                i += 2
-            elif tok == "End":
-                pending_end = True
-                i += 2  # "End Site"
-            elif tok == "{":
-                stack.append(-2 if pending_end else len(names) - 1)
-                i += 1
-            elif tok == "}":
-                stack.pop()
-                pending_end = False
-                i += 1
-            elif tok == "OFFSET":
-                vec = [float(v) for v in tokens[i + 1 : i + 4]]
-                if len(vec) != 3:
-                    raise BVHError(f"{where}: an OFFSET with {len(vec)} values, not 3")
-                if not all(abs(v) <= ABSURD_OFFSET for v in vec):  # NaN fails this too
-                    raise BVHError(f"{where}: an OFFSET of {_shown(' '.join(tokens[i + 1 : i + 4]))} is no bone")
-                if pending_end:
-                    end_sites[[s for s in stack if s >= 0][-1]] = vec
-                elif not names or len(names) - 1 in offsets:
-                    raise BVHError(f"{where}: an OFFSET that belongs to no joint, or a joint's second one")
-                else:
-                    offsets[len(names) - 1] = vec
-                i += 4
-            elif tok == "CHANNELS":
-                count = int(tokens[i + 1])
-                joint = len(names) - 1
-                if joint in rot_cols:
-                    raise BVHError(f"{where}: joint {_shown(names[joint])} has a second CHANNELS line")
-                if not 0 <= count <= MAX_CHANNELS:
-                    raise BVHError(
-                        f"{where}: joint {_shown(names[joint])} has {count} channels "
-                        f"(at most {MAX_CHANNELS}: three positions and three rotations)"
-                    )
-                rot, pos, order = [-1, -1, -1], [-1, -1, -1], ""
-                for name in tokens[i + 2 : i + 2 + count]:
-                    low = name.lower()
-                    kind = rot if low.endswith("rotation") else pos if low.endswith("position") else None
-                    if kind is None or low[0] not in _AXES or len(low) != 9:
-                        raise BVHError(f"{where}: unknown channel {_shown(name)}")
-                    axis = _AXES[low[0]]
-                    if kind[axis] >= 0:
-                        raise BVHError(f"{where}: joint {_shown(names[joint])} repeats channel {name}")
-                    kind[axis] = len(channel_names)
-                    if kind is rot:
-                        order += low[0].upper()
-                    channel_names.append(f"{names[joint]}:{name}")
-                rot_cols[joint], pos_cols[joint] = rot, pos
-                # BVH lists rotations outermost first; Blender's order names the first applied. Axes a
-                # joint does not rotate about are put last (their angle is 0, so their place is free).
-                applied = order[::-1]
-                orders[joint] = applied + "".join(a for a in "XYZ" if a not in applied)
-                i += 2 + count
-            else:
-                raise BVHError(f"{where}: unexpected token {_shown(tok)} in HIERARCHY")
-        if stack:
-            raise BVHError(f"{where}: unbalanced braces in HIERARCHY")
-        if not names:
-            raise BVHError(f"{where}: the HIERARCHY has no joints")
-        without = [name for j, name in enumerate(names) if j not in offsets]
-        if without:
-            raise BVHError(f"{where}: joint {_shown(without[0])} has no OFFSET")
-    except BVHError:
-        raise
-    except (IndexError, KeyError, ValueError) as exc:
-        raise BVHError(f"{where}: malformed HIERARCHY ({_shown(str(exc), 80)})") from exc
-    # A joint without a CHANNELS line animates nothing.
-    none = [-1, -1, -1]
-    rot_list = [rot_cols.get(j, none) for j in range(len(names))]
-    pos_list = [pos_cols.get(j, none) for j in range(len(names))]
-    order_list = tuple(orders.get(j, "XYZ") for j in range(len(names)))
+    def __init__(self, tokens: list[str], where: str):
+        self.tokens, self.where = tokens, where
+        self.names: list[str] = []
+        self.parents: list[int] = []
+        self.offsets: dict[int, list[float]] = {}
+        self.orders: dict[int, str] = {}
+        self.rot_cols: dict[int, list[int]] = {}
+        self.pos_cols: dict[int, list[int]] = {}
+        self.channel_names: list[str] = []
+        self.end_sites: dict[int, list[float]] = {}
+        self.stack: list[int] = []
+        self.pending_end = False
 
+    def read(self) -> _Hierarchy:
+        handlers = {"ROOT": self._joint, "JOINT": self._joint, "End": self._end, "{": self._open, "}": self._close,
+                    "OFFSET": self._offset, "CHANNELS": self._channels}  # fmt: skip
+        where, i = self.where, 1
+        try:
+            while i < len(self.tokens):
+                handler = handlers.get(self.tokens[i])
+                if handler is None:
+                    raise BVHError(f"{where}: unexpected token {_shown(self.tokens[i])} in HIERARCHY")
+                i = handler(i)
+            if self.stack:
+                raise BVHError(f"{where}: unbalanced braces in HIERARCHY")
+            if not self.names:
+                raise BVHError(f"{where}: the HIERARCHY has no joints")
+            without = [name for j, name in enumerate(self.names) if j not in self.offsets]
+            if without:
+                raise BVHError(f"{where}: joint {_shown(without[0])} has no OFFSET")
+        except BVHError:
+            raise
+        except (IndexError, KeyError, ValueError) as exc:
+            raise BVHError(f"{where}: malformed HIERARCHY ({_shown(str(exc), 80)})") from exc
+        return self
+
+    def _joint(self, i: int) -> int:
+        name = self.tokens[i + 1]
+        if len(self.stack) >= MAX_DEPTH:
+            raise BVHError(f"{self.where}: joints nested deeper than {MAX_DEPTH} (at {_shown(name)})")
+        base, n = name, 1
+        while name in self.names:  # duplicate names exist in the wild; Blender suffixes .001 too
+            name, n = f"{base}.{n:03d}", n + 1
+        self.names.append(name)
+        self.parents.append(self.stack[-1] if self.stack else -1)
+        return i + 2
+
+    def _end(self, i: int) -> int:
+        self.pending_end = True
+        return i + 2  # "End Site"
+
+    def _open(self, i: int) -> int:
+        self.stack.append(-2 if self.pending_end else len(self.names) - 1)
+        return i + 1
+
+    def _close(self, i: int) -> int:
+        self.stack.pop()
+        self.pending_end = False
+        return i + 1
+
+    def _offset(self, i: int) -> int:
+        where, tokens = self.where, self.tokens
+        vec = [float(v) for v in tokens[i + 1 : i + 4]]
+        if len(vec) != 3:
+            raise BVHError(f"{where}: an OFFSET with {len(vec)} values, not 3")
+        if not all(abs(v) <= ABSURD_OFFSET for v in vec):  # NaN fails this too
+            raise BVHError(f"{where}: an OFFSET of {_shown(' '.join(tokens[i + 1 : i + 4]))} is no bone")
+        if self.pending_end:
+            self.end_sites[[s for s in self.stack if s >= 0][-1]] = vec
+        elif not self.names or len(self.names) - 1 in self.offsets:
+            raise BVHError(f"{where}: an OFFSET that belongs to no joint, or a joint's second one")
+        else:
+            self.offsets[len(self.names) - 1] = vec
+        return i + 4
+
+    def _channels(self, i: int) -> int:
+        where, count, joint = self.where, int(self.tokens[i + 1]), len(self.names) - 1
+        if joint in self.rot_cols:
+            raise BVHError(f"{where}: joint {_shown(self.names[joint])} has a second CHANNELS line")
+        if not 0 <= count <= MAX_CHANNELS:
+            raise BVHError(
+                f"{where}: joint {_shown(self.names[joint])} has {count} channels "
+                f"(at most {MAX_CHANNELS}: three positions and three rotations)"
+            )
+        rot, pos, order = [-1, -1, -1], [-1, -1, -1], ""
+        for name in self.tokens[i + 2 : i + 2 + count]:
+            low = name.lower()
+            kind = rot if low.endswith("rotation") else pos if low.endswith("position") else None
+            if kind is None or low[0] not in _AXES or len(low) != 9:
+                raise BVHError(f"{where}: unknown channel {_shown(name)}")
+            axis = _AXES[low[0]]
+            if kind[axis] >= 0:
+                raise BVHError(f"{where}: joint {_shown(self.names[joint])} repeats channel {name}")
+            kind[axis] = len(self.channel_names)
+            if kind is rot:
+                order += low[0].upper()
+            self.channel_names.append(f"{self.names[joint]}:{name}")
+        self.rot_cols[joint], self.pos_cols[joint] = rot, pos
+        # BVH lists rotations outermost first; Blender's order names the first applied. Axes a
+        # joint does not rotate about are put last (their angle is 0, so their place is free).
+        applied = order[::-1]
+        self.orders[joint] = applied + "".join(a for a in "XYZ" if a not in applied)
+        return i + 2 + count
+
+    def skeleton(self) -> Skeleton:
+        n = len(self.names)
+        none = [-1, -1, -1]  # a joint without a CHANNELS line animates nothing
+        offsets = np.array([self.offsets[j] for j in range(n)], dtype=np.float64).reshape(-1, 3)
+        parents = np.array(self.parents, dtype=np.int64)
+        tails = default_tail_offsets(parents, offsets)
+        for joint, vec in self.end_sites.items():
+            tails[joint] = vec if np.linalg.norm(vec) > 1e-3 else np.add(vec, [0.0, 0.1, 0.0])
+        return Skeleton(
+            joint_names=tuple(self.names),
+            parents=parents,
+            offsets=offsets,
+            rest_rotations=np.broadcast_to(np.eye(3), (n, 3, 3)).copy(),
+            rotation_orders=tuple(self.orders.get(j, "XYZ") for j in range(n)),
+            rotation_channels=np.array([self.rot_cols.get(j, none) for j in range(n)], dtype=np.int64).reshape(-1, 3),
+            position_channels=np.array([self.pos_cols.get(j, none) for j in range(n)], dtype=np.int64).reshape(-1, 3),
+            channel_names=tuple(self.channel_names),
+            tail_offsets=tails,
+        )
+
+
+def _motion_header(text: str, motion_at: int, where: str) -> tuple[int, float, int]:
+    """(frames, frame time in s, where the values start) from the Frames and Frame Time lines."""
     header, pos = [], motion_at + len("MOTION")
-    for _ in range(2):  # the Frames and Frame Time lines (blank lines before them are skipped)
+    for _ in range(2):  # blank lines before them are skipped
         while pos < len(text) and text[pos] in " \t\r\n":
             pos += 1
         end = text.find("\n", pos)
@@ -182,8 +207,11 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
     low, high = FRAME_TIME_RANGE_S
     if not (np.isfinite(frame_time) and low <= frame_time <= high):
         raise BVHError(f"{where}: Frame Time {frame_time:g} s is no capture rate (expected {low:g} to {high:g} s)")
-    n_channels = len(channel_names)
-    body = text[pos:]
+    return n_frames, frame_time, pos
+
+
+def _motion_values(body: str, n_frames: int, n_channels: int, where: str) -> np.ndarray:
+    """(frames, channels) values of the MOTION section."""
     try:  # C speed; numpy warns (and will raise) where it meets anything non-numeric
         with warnings.catch_warnings():
             warnings.simplefilter("error", DeprecationWarning)
@@ -199,25 +227,23 @@ def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Mo
         raise BVHError(
             f"{where}: MOTION holds {values.size} values, expected {n_frames} frames x {n_channels} channels"
         )
-    channels = values.reshape(n_frames, n_channels)
-    offsets_arr = np.array([offsets[j] for j in range(len(names))], dtype=np.float64).reshape(-1, 3)
-    _check_values(channels, channel_names, offsets_arr, where)
+    return values.reshape(n_frames, n_channels)
 
-    parents_arr = np.array(parents, dtype=np.int64)
-    tails = default_tail_offsets(parents_arr, offsets_arr)
-    for joint, vec in end_sites.items():
-        tails[joint] = vec if np.linalg.norm(vec) > 1e-3 else np.add(vec, [0.0, 0.1, 0.0])
-    skeleton = Skeleton(
-        joint_names=tuple(names),
-        parents=parents_arr,
-        offsets=offsets_arr,
-        rest_rotations=np.broadcast_to(np.eye(3), (len(names), 3, 3)).copy(),
-        rotation_orders=order_list,
-        rotation_channels=np.array(rot_list, dtype=np.int64).reshape(-1, 3),
-        position_channels=np.array(pos_list, dtype=np.int64).reshape(-1, 3),
-        channel_names=tuple(channel_names),
-        tail_offsets=tails,
-    )
+
+def parse_bvh(text: str, source: str = "", drop_first_frame: bool = False) -> Motion:
+    """Parse BVH text. ``drop_first_frame`` drops frame 0 (the CMU conversion's added T-pose)."""
+    where = source or "BVH"  # what every message starts with
+    motion_at = text.find("MOTION")  # offsets into the text, not copies of it: a long take's text is 100s of MB
+    if motion_at < 0:
+        raise BVHError(f"{where}: no MOTION section")
+    tokens = text[:motion_at].split()
+    if not tokens or tokens[0] != "HIERARCHY":
+        raise BVHError(f"{where}: does not start with HIERARCHY")
+    hierarchy = _Hierarchy(tokens, where).read()
+    n_frames, frame_time, pos = _motion_header(text, motion_at, where)
+    channels = _motion_values(text[pos:], n_frames, len(hierarchy.channel_names), where)
+    skeleton = hierarchy.skeleton()
+    _check_values(channels, hierarchy.channel_names, skeleton.offsets, where)
     if drop_first_frame:
         channels = channels[1:].copy()
     return Motion(skeleton, channels, frame_time, source)

@@ -26,6 +26,7 @@ from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes, ji
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
 from .normalize import bone_lengths, rest_bone_lengths
+from .options import DenoiseOptions
 from .rates import FrameRateError, check_fps
 from .rotations import lengths
 from .skeleton import Skeleton, forward_kinematics, tail_positions
@@ -40,14 +41,6 @@ MIN_FRAMES = 3
 
 class CleanupError(ValueError):
     """The take cannot be cleaned as asked; the message says why and what to do."""
-
-
-@dataclass(frozen=True)
-class CleanupOptions:
-    strength: float = 1.0  # 0 keeps the original, 1 takes the model's result
-    fill_gaps: bool = True  # missing keys, NaN keys, spikes and bone-length violations go in as missing
-    enforce_bone_lengths: bool = True  # cleaned joints put back at the rest bone lengths
-    threads: int = 1  # threads for the pose stages (0: every core)
 
 
 @dataclass
@@ -128,35 +121,41 @@ def _bone_length_error(positions: npt.NDArray, rest_lengths: npt.NDArray) -> flo
     return float(np.nanmean(values)) if np.isfinite(values).any() else 0.0
 
 
-def clean_take(
-    skeleton: Skeleton,
-    rotations: npt.NDArray,  # (frames, bones, 3, 3) local rotations, finite
-    translations: npt.NDArray,  # (frames, bones, 3) local translations, finite
-    joint_map: ResolvedJointMap,
-    denoiser,  # an inference.Denoiser: .denoise, .jitter_share and .body_scale
-    options: CleanupOptions | None = None,
-    root_matrix: npt.NDArray | None = None,  # (4, 4) the armature object's world matrix
-    missing_keys: npt.NDArray[np.bool_] | None = None,  # (frames, 22) joints whose keys were missing or NaN
-    progress: Callable[[str], None] | None = None,
-    first_frame: int = 0,  # the scene frame of row 0, for messages
-    free_joints: set[int] | None = None,  # skeleton joints the cleanup may change (None: every mapped one)
-    fps: float = 120.0,  # the take's frame rate
-) -> CleanupResult:
-    """Denoise one take: positions -> missing detection -> jitter estimate -> model -> strength ->
-    bone lengths -> solve. A take with no jitter to remove keeps its motion (see detect.jitter_gate)."""
-    timings: dict[str, float] = {}
-    clock = time.perf_counter()
+class StageTimer:
+    """Seconds per stage, each stage ending where the next begins; ``progress`` hears each name."""
 
-    def stage(name: str) -> None:
-        nonlocal clock
+    def __init__(self, progress: Callable[[str], None] | None = None):
+        self.seconds: dict[str, float] = {}
+        self.progress = progress
+        self._clock = time.perf_counter()
+
+    def restart(self) -> None:
+        self._clock = time.perf_counter()
+
+    def __call__(self, name: str) -> None:
         now = time.perf_counter()
-        timings[name] = timings.get(name, 0.0) + now - clock
-        clock = now
-        if progress is not None:
-            progress(name)
+        self.seconds[name] = self.seconds.get(name, 0.0) + now - self._clock
+        self._clock = now
+        if self.progress is not None:
+            self.progress(name)
 
-    options = options or CleanupOptions()
-    n_frames = rotations.shape[0]
+
+@dataclass
+class _Found:
+    """What the detect stage hands on: the take's model joints and what is missing from them."""
+
+    world: npt.NDArray  # (frames, 22, 3) model joints, Blender world axes, NaN where unmapped
+    poses: list  # per frame block: the armature-space pose, or None (recomputed in the solve)
+    rest_lengths: npt.NDArray  # (22,) world units
+    positions: npt.NDArray  # (frames, 22, 3) the model's axes
+    missing_keys: npt.NDArray[np.bool_]  # (frames, 22)
+    missing: npt.NDArray[np.bool_]  # (frames, 22) what goes in as missing
+    spikes: npt.NDArray[np.bool_]
+    stretched: npt.NDArray[np.bool_]
+    cm_per_unit: float
+
+
+def _check(n_frames: int, joint_map: ResolvedJointMap, options: DenoiseOptions, fps: float) -> float:
     if not 0.0 <= options.strength <= 1.0:
         raise CleanupError(f"strength must be between 0 and 1, not {options.strength}")
     try:
@@ -170,18 +169,23 @@ def clean_take(
             "the joint map must map the hips and at least one more joint; "
             f"missing: {', '.join(joint_map.missing) or 'none'}"
         )
-    keep_pose = n_frames <= POSE_CACHE_FRAMES
-    blocks = frame_blocks(n_frames, options.threads)
+    return fps
+
+
+def _detect(skeleton, rotations, translations, joint_map, denoiser, options, root_matrix, missing_keys, blocks,
+            first_frame) -> _Found:  # fmt: skip
+    """The model joints, and what goes in as missing: lost keys, unmapped joints and (Fill Gaps)
+    spikes and stretched bones."""
+    n_frames = len(rotations)
     world, poses = _model_joints_and_pose(
-        skeleton, rotations, translations, joint_map, root_matrix, keep_pose, blocks, options.threads
-    )
+        skeleton, rotations, translations, joint_map, root_matrix, n_frames <= POSE_CACHE_FRAMES, blocks,
+        options.threads,
+    )  # fmt: skip
     rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
     positions = world @ Z_UP_TO_Y_UP.T
-    unmapped = ~joint_map.mapped
     missing_keys = np.zeros((n_frames, len(MODEL_JOINTS)), bool) if missing_keys is None else missing_keys
-    missing = missing_keys | unmapped[None]
-    spikes = np.zeros_like(missing)
-    stretched = np.zeros_like(missing)
+    missing = missing_keys | ~joint_map.mapped[None]
+    spikes = stretched = np.zeros_like(missing)
     cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
     if options.fill_gaps:
         spikes, stretched = detect_faults(positions, missing, rest_lengths, cm_per_unit, options.threads)
@@ -192,28 +196,36 @@ def clean_take(
             f"{len(frames)} frames have missing or NaN keys (the first is frame {first_frame + frames[0]}); "
             "turn on Fill Gaps to let the model fill them"
         )
-    if (missing[:, 0]).all():
+    if missing[:, 0].all():
         raise CleanupError("the hips have no usable keys in this range")
-    stage("detect")
+    return _Found(world, poses, rest_lengths, positions, missing_keys, missing, spikes, stretched, cm_per_unit)
 
-    share, jitter = denoiser.jitter_share(positions, missing, rest_lengths, fps)
+
+def _infer(found: _Found, denoiser, options: DenoiseOptions, fps: float) -> tuple[npt.NDArray, float, float]:
+    """(cleaned positions, the share of the correction taken, the take's jitter in cm)."""
+    share, jitter = denoiser.jitter_share(found.positions, found.missing, found.rest_lengths, fps)
     cleaned = denoiser.denoise(
-        positions, missing, rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths, fps=fps, share=share
-    )
-    stage("infer")
-    if options.strength < 1.0:
-        known = ~missing[..., None] & np.isfinite(positions)
-        cleaned = np.where(known, positions + options.strength * (cleaned - positions), cleaned)
-        if options.enforce_bone_lengths:
-            cleaned = project_bone_lengths(cleaned, rest_lengths, free=missing)
-    cleaned[:, unmapped] = np.nan  # nothing to aim for: those bones keep their rotations
-    stage("enforce")
+        found.positions, found.missing, found.rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths,
+        fps=fps, share=share,
+    )  # fmt: skip
+    return cleaned, share, jitter
 
-    targets = cleaned @ Z_UP_TO_Y_UP
-    del positions, cleaned  # long takes: two (frames, 22, 3) arrays fewer held through the solve
-    new_rot = np.empty_like(rotations)
-    new_trans = np.empty_like(translations)
-    result_world = np.empty_like(world)
+
+def _apply_strength(cleaned: npt.NDArray, found: _Found, joint_map: ResolvedJointMap, options) -> npt.NDArray:
+    """The seen joints moved ``strength`` of the way; unmapped joints have nothing to aim for."""
+    if options.strength < 1.0:
+        known = ~found.missing[..., None] & np.isfinite(found.positions)
+        cleaned = np.where(known, found.positions + options.strength * (cleaned - found.positions), cleaned)
+        if options.enforce_bone_lengths:
+            cleaned = project_bone_lengths(cleaned, found.rest_lengths, free=found.missing)
+    cleaned[:, ~joint_map.mapped] = np.nan  # those bones keep their rotations
+    return cleaned
+
+
+def _solve(skeleton, rotations, translations, targets, joint_map, root_matrix, poses, blocks, free_joints, threads):
+    """New local transforms that put the joints on ``targets`` (world), and the joints they give."""
+    new_rot, new_trans = np.empty_like(rotations), np.empty_like(translations)
+    result_world = np.empty((len(rotations), len(MODEL_JOINTS), 3))
     top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
 
     def solve(number: int) -> None:
@@ -225,31 +237,73 @@ def clean_take(
         points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))  # armature space
         result_world[block] = points @ top[:3, :3].T + top[:3, 3]
 
-    map_blocks(solve, list(range(len(blocks))), options.threads)
-    del targets, poses
-    stage("solve")
-    change = lengths(result_world - world)[:, joint_map.mapped]  # (frames, mapped joints)
+    map_blocks(solve, list(range(len(blocks))), threads)
+    return new_rot, new_trans, result_world
+
+
+def _measure(found: _Found, result_world, joint_map, skeleton, fps, share, jitter, first_frame) -> dict:
+    change = lengths(result_world - found.world)[:, joint_map.mapped]  # (frames, mapped joints)
     change = np.where(np.isfinite(change), change, 0.0)
-    summary = {
-        "frames": int(n_frames),
+    cm = found.cm_per_unit
+    return {
+        "frames": int(len(result_world)),
         "fps": float(fps),
         "jitter_cm": jitter if np.isfinite(jitter) else None,  # the median joint's, before
         "jitter_share": share,  # how much of the model's correction the seen joints took
         "joints_mapped": int(joint_map.mapped.sum()),
         "joints_missing": list(joint_map.missing),
-        "gaps_filled": int((missing_keys & joint_map.mapped[None]).sum()),
-        "spikes_filled": int(spikes.sum()),
-        "bone_length_violations": int(stretched.sum()),
-        "mean_correction_cm": float(change.mean() * cm_per_unit) if change.size else 0.0,
-        "max_correction_cm": float(change.max() * cm_per_unit) if change.size else 0.0,
-        "bone_length_error_before_cm": _bone_length_error(world, rest_lengths) * cm_per_unit,
-        "bone_length_error_after_cm": _bone_length_error(result_world, rest_lengths) * cm_per_unit,
-        "cm_per_unit": float(cm_per_unit),
-        "bones": _most_changed(change * cm_per_unit, joint_map, skeleton.joint_names, first_frame),
+        "gaps_filled": int((found.missing_keys & joint_map.mapped[None]).sum()),
+        "spikes_filled": int(found.spikes.sum()),
+        "bone_length_violations": int(found.stretched.sum()),
+        "mean_correction_cm": float(change.mean() * cm) if change.size else 0.0,
+        "max_correction_cm": float(change.max() * cm) if change.size else 0.0,
+        "bone_length_error_before_cm": _bone_length_error(found.world, found.rest_lengths) * cm,
+        "bone_length_error_after_cm": _bone_length_error(result_world, found.rest_lengths) * cm,
+        "cm_per_unit": float(cm),
+        "bones": _most_changed(change * cm, joint_map, skeleton.joint_names, first_frame),
     }
+
+
+def clean_take(
+    skeleton: Skeleton,
+    rotations: npt.NDArray,  # (frames, bones, 3, 3) local rotations, finite
+    translations: npt.NDArray,  # (frames, bones, 3) local translations, finite
+    joint_map: ResolvedJointMap,
+    denoiser,  # an inference.Denoiser: .denoise, .jitter_share and .body_scale
+    options: DenoiseOptions | None = None,  # strength, fill_gaps, enforce_bone_lengths and threads are used
+    root_matrix: npt.NDArray | None = None,  # (4, 4) the armature object's world matrix
+    missing_keys: npt.NDArray[np.bool_] | None = None,  # (frames, 22) joints whose keys were missing or NaN
+    progress: Callable[[str], None] | None = None,
+    first_frame: int = 0,  # the scene frame of row 0, for messages
+    free_joints: set[int] | None = None,  # skeleton joints the cleanup may change (None: every mapped one)
+    fps: float = 120.0,  # the take's frame rate
+) -> CleanupResult:
+    """Denoise one take: detect -> infer -> enforce (strength) -> solve -> measure. A take with no
+    jitter to remove keeps its motion (see detect.jitter_gate)."""
+    options = options or DenoiseOptions()
+    fps = _check(len(rotations), joint_map, options, fps)
+    stage = StageTimer(progress)
+    blocks = frame_blocks(len(rotations), options.threads)
+    found = _detect(skeleton, rotations, translations, joint_map, denoiser, options, root_matrix, missing_keys,
+                    blocks, first_frame)  # fmt: skip
+    stage("detect")
+    cleaned, share, jitter = _infer(found, denoiser, options, fps)
+    stage("infer")
+    targets = _apply_strength(cleaned, found, joint_map, options) @ Z_UP_TO_Y_UP
+    del cleaned
+    found.positions = None  # long takes: two (frames, 22, 3) arrays fewer held through the solve
+    stage("enforce")
+    new_rot, new_trans, result_world = _solve(
+        skeleton, rotations, translations, targets, joint_map, root_matrix, found.poses, blocks, free_joints,
+        options.threads,
+    )  # fmt: skip
+    del targets
+    found.poses = None
+    stage("solve")
+    summary = _measure(found, result_world, joint_map, skeleton, fps, share, jitter, first_frame)
     stage("measure")
-    summary["seconds"] = timings
-    return CleanupResult(new_rot, new_trans, world, result_world, missing, summary)
+    summary["seconds"] = stage.seconds
+    return CleanupResult(new_rot, new_trans, found.world, result_world, found.missing, summary)
 
 
 def detect_faults(

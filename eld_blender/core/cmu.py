@@ -22,13 +22,13 @@ from .jointset import CMU_BVH_JOINT_MAP, JointMap, motion_model_positions
 
 
 @dataclass(frozen=True)
-class Take:
+class IndexEntry:
     path: str
     subject: str
     motion_type: str
 
 
-def read_index(data_dir: str | os.PathLike) -> list[Take]:
+def read_index(data_dir: str | os.PathLike) -> list[IndexEntry]:
     """Takes listed in ``index.csv`` (columns file, subject, motion_type); without one, every BVH file
     in the folder with subject from the name's prefix and motion type "unknown"."""
     data_dir = os.fspath(data_dir)
@@ -36,9 +36,9 @@ def read_index(data_dir: str | os.PathLike) -> list[Take]:
     if os.path.exists(index_path):
         with open(index_path, newline="", encoding="utf-8") as handle:
             rows = list(csv.DictReader(handle))
-        return [Take(os.path.join(data_dir, r["file"]), r["subject"], r["motion_type"]) for r in rows]
+        return [IndexEntry(os.path.join(data_dir, r["file"]), r["subject"], r["motion_type"]) for r in rows]
     names = sorted(n for n in os.listdir(data_dir) if n.endswith((".bvh", ".bvh.gz")))
-    return [Take(os.path.join(data_dir, n), n.split("_")[0], "unknown") for n in names]
+    return [IndexEntry(os.path.join(data_dir, n), n.split("_")[0], "unknown") for n in names]
 
 
 #: The added T-pose and the conversion's seven blend frames after it.

@@ -25,11 +25,8 @@ from .rotations import (
 )
 from .skeleton import Motion, Skeleton, forward_kinematics, tail_positions
 
-#: Sweeps of the relaxation that :func:`project_bone_lengths` runs before its exact pass. On the
-#: validation takes (the model shipped before the one that sees every residual), against the exact
-#: pass alone: random occlusions 1.04 -> 0.55 cm, 60-frame knee gaps 1.33 -> 1.05 cm, 1 cm jitter
-#: 0.402 -> 0.372 cm. 3, 10 and 20 sweeps give 0.556, 0.546 and 0.544 cm on the occlusions; each
-#: sweep costs about 7 ms per 10,000 frames.
+#: Sweeps of the relaxation that :func:`project_bone_lengths` runs before its exact pass: where more
+#: gain little on the validation takes, for a few ms each (docs/RESULTS.md, "Bone lengths").
 RELAX_SWEEPS = 5
 #: How far a seen joint moves, against a missing one (1): almost not at all.
 SEEN_SHARE = 1e-3
@@ -132,6 +129,8 @@ def solve_pose(
     that aims them, which keeps the original twist. The root's translation puts it on its target
     (frames where the root target is NaN keep the original translation). Joints not mapped keep
     their original local transforms.
+
+    One loop over the bones in hierarchy order, kept whole: each bone's solve needs its parent's.
     """
     n_frames, n_joints = rotations.shape[:2]
     targets = np.asarray(target_positions, dtype=np.float64)
@@ -142,12 +141,7 @@ def solve_pose(
     orig_pos, orig_rot = original_pose or forward_kinematics(skeleton, rotations, translations)
     orig_tails = tail_positions(skeleton, orig_pos, orig_rot)
 
-    head_target_of: dict[int, list[int]] = {}
-    tail_target_of: dict[int, list[int]] = {}
-    for m, bone in enumerate(joint_map.bone_index):
-        if bone < 0:
-            continue
-        (tail_target_of if joint_map.use_tail[m] else head_target_of).setdefault(int(bone), []).append(m)
+    head_target_of, tail_target_of = _targets_by_bone(joint_map)
     controlled = _controlled_targets(skeleton, head_target_of)
 
     # Joint-major working arrays (joints, frames, ...): every per-joint slice below is contiguous.
@@ -180,16 +174,9 @@ def solve_pose(
         if free_joints is not None and j not in free_joints:
             continue  # a bone left out keeps its original local rotation; those below solve under it
 
-        # Vectors, in the joint's own frame, to the points this joint aims (from the original pose).
-        inv_orig = np.swapaxes(orig_rot[:, j], -1, -2)
-        own, goal = [], []
-        for m in tail_target_of.get(j, []):
-            own.append(np.einsum("fij,fj->fi", inv_orig, orig_tails[:, j] - orig_pos[:, j]))
-            goal.append(goals[m])
-        for k in controlled[j]:
-            for m in head_target_of[k]:
-                own.append(np.einsum("fij,fj->fi", inv_orig, orig_pos[:, k] - orig_pos[:, j]))
-                goal.append(goals[m])
+        own, goal = _aimed_points(
+            j, (orig_pos, orig_rot, orig_tails), goals, head_target_of, tail_target_of, controlled
+        )
         if not own:
             continue
         current = np.transpose(start @ np.stack(own, axis=-1), (2, 0, 1))  # (targets, frames, 3)
@@ -200,6 +187,31 @@ def solve_pose(
     if return_pose:
         return new_rot, local_pos, np.swapaxes(world_pos, 0, 1), np.swapaxes(world_rot, 0, 1)
     return new_rot, local_pos
+
+
+def _targets_by_bone(joint_map: ResolvedJointMap) -> tuple[dict[int, list[int]], dict[int, list[int]]]:
+    """Per skeleton bone, the model joints on its head and on its tail."""
+    head_target_of: dict[int, list[int]] = {}
+    tail_target_of: dict[int, list[int]] = {}
+    for m, bone in enumerate(joint_map.bone_index):
+        if bone >= 0:
+            (tail_target_of if joint_map.use_tail[m] else head_target_of).setdefault(int(bone), []).append(m)
+    return head_target_of, tail_target_of
+
+
+def _aimed_points(j, original, goals, head_target_of, tail_target_of, controlled) -> tuple[list, list]:
+    """Vectors in joint ``j``'s own frame to the points it aims (from the original pose), and their goals."""
+    orig_pos, orig_rot, orig_tails = original
+    inv_orig = np.swapaxes(orig_rot[:, j], -1, -2)
+    own, goal = [], []
+    for m in tail_target_of.get(j, []):
+        own.append(np.einsum("fij,fj->fi", inv_orig, orig_tails[:, j] - orig_pos[:, j]))
+        goal.append(goals[m])
+    for k in controlled[j]:
+        for m in head_target_of[k]:
+            own.append(np.einsum("fij,fj->fi", inv_orig, orig_pos[:, k] - orig_pos[:, j]))
+            goal.append(goals[m])
+    return own, goal
 
 
 #: Below this ratio of the second to the first singular value, the targets are (nearly) on one line

@@ -32,7 +32,6 @@ do not move); 3 bone ends are added (head, both fingers): 31 - 12 + 3 = 22.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -140,14 +139,6 @@ class JointMap:
             use_tail[j] = point.end == "tail"
         missing = tuple(MODEL_JOINTS[j] for j in np.flatnonzero(bone_index < 0))
         return ResolvedJointMap(bone_index, use_tail, missing, tuple(unknown))
-
-    def to_json(self) -> str:
-        return json.dumps({"name": self.name, "points": {k: [v.bone, v.end] for k, v in self.points.items()}})
-
-    @classmethod
-    def from_json(cls, text: str) -> JointMap:
-        data = json.loads(text)
-        return cls({k: BonePoint(*v) for k, v in data["points"].items()}, name=data.get("name", "custom"))
 
 
 CMU_BVH_JOINT_MAP = JointMap({row[0]: BonePoint(*row[2]) for row in _JOINT_TABLE}, name="cmu_bvh")

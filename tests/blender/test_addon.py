@@ -28,11 +28,10 @@ def test_register_and_unregister_twice(blender):
 
 
 def test_running_blender_is_the_version_under_test():
-    expected = os.environ.get("ELD_EXPECT_BLENDER")
-    if expected:  # the Makefile says which venv it runs: 4.2, 4.5, 5.0 or 5.3
-        assert bpy.app.version_string.startswith(expected), bpy.app.version_string
-    numpy_expected = os.environ.get("ELD_EXPECT_NUMPY")
-    if numpy_expected:  # the numpy that Blender bundles: 1.26 up to 5.0, 2.x from 5.1
-        assert numpy.__version__.startswith(numpy_expected), numpy.__version__
+    expected = os.environ.get("ELD_EXPECT_BLENDER")  # the Makefile says which venv it runs: 4.2, 4.5, 5.0, 5.3
+    assert expected, "run the Blender tier through make (make test-blender50 ...): it names the Blender it expects"
+    assert bpy.app.version_string.startswith(expected), bpy.app.version_string
+    numpy_expected = os.environ.get("ELD_EXPECT_NUMPY")  # the numpy Blender bundles: 1.26 up to 5.0, 2.x from 5.1
+    assert numpy_expected and numpy.__version__.startswith(numpy_expected), numpy.__version__
     assert bpy.app.version >= (4, 2, 0)
     assert bpy.app.binary_path == ""  # running as a module

@@ -1,5 +1,7 @@
 """Every bad input gets a clear message and leaves the user's action exactly as it was."""
 
+import json
+
 import bpy
 import numpy as np
 import pytest
@@ -47,9 +49,7 @@ def test_unmapped_bones_are_reported(take):
 def _set_nan_keys(obj, data_path, index, frames):
     for fc in fcurves(obj):
         if fc.data_path == data_path and fc.array_index == index:
-            co = np.empty(2 * len(fc.keyframe_points), np.float32)
-            fc.keyframe_points.foreach_get("co", co)
-            co = co.reshape(-1, 2)
+            co = addon("blender_io").curve_keys(fc)
             co[np.isin(np.round(co[:, 0]).astype(int), frames), 1] = np.nan
             fc.keyframe_points.foreach_set("co", co.reshape(-1))
             fc.update()
@@ -63,7 +63,7 @@ def test_nan_keys_are_refused_without_fill_gaps_and_filled_with_it(take):
     assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT", fill_gaps=True) == {"FINISHED"}
     after = keys_snapshot(obj)
     assert all(np.isfinite(arrays[0]).all() for arrays in after.values())
-    assert '"gaps_filled": 12' in obj.eld_last_summary  # rHand and rHand_end, 6 frames
+    assert json.loads(obj.eld_last_summary)["gaps_filled"] == 12  # rHand and rHand_end, 6 frames
 
 
 def test_a_range_of_two_frames_is_refused(take):
@@ -135,14 +135,16 @@ def test_a_range_past_the_keys_adds_no_keys(take):
     after = keys_snapshot(obj)
     for path in before:  # the take ends at frame 344: nothing is invented after it
         assert np.array_equal(before[path][0].reshape(-1, 2)[:, 0], after[path][0].reshape(-1, 2)[:, 0])
-    assert '"gaps_filled": 0' in obj.eld_last_summary
+    assert json.loads(obj.eld_last_summary)["gaps_filled"] == 0
 
 
 def test_an_action_without_a_slot_is_refused_on_layered_actions(take):
     obj, before = take
     anim = obj.animation_data
-    if not hasattr(anim, "action_slot"):  # Blender 4.2/4.3: actions have no slots, nothing to refuse
+    if not hasattr(anim, "action_slot"):  # Blender 4.2/4.3: actions have no slots; the action alone is cleaned
         assert hasattr(anim.action, "fcurves") and bpy.app.version < (4, 4, 0)
+        assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
+        assert not same_keys(before, keys_snapshot(obj))
         return
     anim.action_slot = None
     with pytest.raises(RuntimeError, match="has no slot"):

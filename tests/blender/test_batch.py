@@ -15,7 +15,7 @@ import pytest
 
 from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.jointset import motion_model_positions
-from model_export.evaluate import PROTOCOLS, rigged_case
+from eld_blender.core.protocols import PROTOCOLS, rigged_case
 
 from .takes import BUNDLED, REPO, import_bvh, keys_snapshot
 

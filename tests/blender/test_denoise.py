@@ -1,13 +1,15 @@
 """The operator "Denoise Selected Action" on real CMU takes, through the real Blender."""
 
+import json
+
 import bpy
 import numpy as np
 import pytest
 
 from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS
 from eld_blender.core.metrics import masked_rmse_cm, rmse_cm
+from eld_blender.core.protocols import PROTOCOLS, clean_rigged, rigged_case
 from eld_blender.inference import load_model
-from model_export.evaluate import PROTOCOLS, clean_rigged, rigged_case
 
 from .takes import addon, fcurves, import_bvh, import_motion, keys_snapshot, model_positions_in_blender, same_keys
 
@@ -59,7 +61,7 @@ def test_missing_leg_keys_are_filled_closer_than_blenders_interpolation(blender,
     assert after < 7.0 and after < 0.7 * before  # measured: 9.6 cm interpolated, 6.5 cm filled
     thigh = [fc for fc in fcurves(obj) if fc.data_path == 'pose.bones["lThigh"].rotation_euler']
     assert all(len(fc.keyframe_points) == len(frames) for fc in thigh)  # the gap is keyed again
-    assert f'"gaps_filled": {3 * gaps.sum()}' in obj.eld_last_summary
+    assert json.loads(obj.eld_last_summary)["gaps_filled"] == 3 * gaps.sum()
 
 
 def test_denoise_is_undone_by_one_undo_and_redone_by_redo(blender, cmu_dir, tmp_path):

@@ -12,7 +12,7 @@ from pathlib import Path
 import bpy
 
 from eld_blender.core.bvh import write_bvh
-from model_export.evaluate import PROTOCOLS, rigged_case
+from eld_blender.core.protocols import PROTOCOLS, rigged_case
 from tools import build_extension
 
 

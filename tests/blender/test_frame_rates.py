@@ -13,8 +13,8 @@ from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.jointset import motion_model_positions
 from eld_blender.core.metrics import rmse_cm
+from eld_blender.core.protocols import PROTOCOLS, clean_rigged, motion_at_rate, rigged_case
 from eld_blender.inference import load_model
-from model_export.evaluate import PROTOCOLS, clean_rigged, motion_at_rate, rigged_case
 
 from .takes import REPO, fcurves, import_bvh, import_motion, keys_snapshot, model_positions_in_blender, same_keys
 

@@ -4,7 +4,7 @@ import bpy
 import numpy as np
 import pytest
 
-from model_export.evaluate import PROTOCOLS, rigged_case
+from eld_blender.core.protocols import PROTOCOLS, rigged_case
 
 from .conftest import disable_addon, enable_addon
 from .takes import addon, fcurves, import_motion, keys_snapshot, same_keys
@@ -26,15 +26,13 @@ def cleaned(blender, cmu_dir, tmp_path):
 def _curve(obj, action=None):
     curves = addon("blender_io").action_fcurves(obj, action)
     fc = next(f for f in curves if (f.data_path, f.array_index) == CURVE)
-    n = len(fc.keyframe_points)
-    co = np.empty(2 * n, np.float32)
-    fc.keyframe_points.foreach_get("co", co)
-    return co.reshape(n, 2).astype(float)
+    return addon("blender_io").curve_keys(fc).astype(float)
 
 
 def test_ghost_colour_lies_along_the_original_and_normal_colour_along_the_cleaned_curve(cleaned, tmp_path):
     obj, _ = cleaned
     overlay = addon("overlay")
+    plots = addon("plots")
     ghost_color, normal_color = (1.0, 0.0, 0.0, 1.0), (0.0, 0.0, 1.0, 1.0)
     frames = (1.0, 200.0)
     ghosts = overlay.ghost_curves(obj, frames, ghost_color, width=2.0)
@@ -50,8 +48,8 @@ def test_ghost_colour_lies_along_the_original_and_normal_colour_along_the_cleane
     values = np.concatenate([ghost.points[:, 1], normal.points[:, 1]])
     view = (frames[0], values.min() - 1.0, frames[1], values.max() + 1.0)
     size = (600, 300)
-    pixels = overlay.render_pixels([ghost, normal], view, size, background=(0.0, 0.0, 0.0, 1.0))
-    overlay.save_png(pixels, tmp_path / "overlay.png")
+    pixels = plots.render_pixels([ghost, normal], view, size, background=(0.0, 0.0, 0.0, 1.0))
+    plots.save_png(pixels, tmp_path / "overlay.png")
     assert (tmp_path / "overlay.png").stat().st_size > 1000
 
     def colour_near(points, channel):
@@ -75,7 +73,7 @@ def test_ghost_colour_lies_along_the_original_and_normal_colour_along_the_cleane
 
 def test_most_changed_bones_are_listed_and_one_is_selected_and_framed(cleaned):
     obj, _ = cleaned
-    summary = addon("ops").last_summary(obj)
+    summary = addon("blender_io").last_summary(obj)
     bones = summary["bones"]
     assert len(bones) == 22 and bones == sorted(bones, key=lambda b: -b["rms_cm"])
     top = bones[0]
@@ -149,7 +147,7 @@ def test_the_kept_original_belongs_to_its_action(cleaned, cmu_dir, tmp_path):
     run = run_obj.animation_data.action
     bpy.context.view_layer.objects.active = obj
     addon("blender_io").assign_action(obj, run)  # the same armature now plays another action
-    assert addon("compare").kept_original(obj) is None  # Walk's original is not Run's
+    assert addon("blender_io").kept_original(obj) is None  # Walk's original is not Run's
     assert not bpy.ops.anim.eld_revert.poll()
     run_before = keys_snapshot(obj)
     assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}

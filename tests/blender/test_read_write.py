@@ -60,7 +60,7 @@ def test_every_rotation_mode_reads_and_writes_the_same_pose(blender, cmu_dir, tm
         obj.pose.bones[name].rotation_mode = modes[k % len(modes)]
     changed = io.read_take(obj, first, last)  # the new modes have no keys yet: Blender uses the static values
     assert _against_blender(obj, changed, sample) < 1e-4
-    take = io.Take(
+    take = io.ArmatureTake(
         changed.rig,
         before.frames,
         before.rotations,
@@ -116,14 +116,14 @@ def test_constraints_and_nla_take_the_evaluated_path_and_still_match_blender(ble
     constraint = obj.pose.bones["lForeArm"].constraints.new("COPY_ROTATION")
     constraint.target, constraint.subtarget, constraint.influence = obj, "rForeArm", 0.5
     take = io.read_take(obj, 1, 344)
-    assert take.path == "evaluated" and "constraints on lForeArm" in take.reasons
+    assert take.path == "evaluated" and io.Reason("constraints", "constraints on lForeArm") in take.reasons
     sample = np.linspace(0, 343, 12).astype(int)
     assert _against_blender(obj, take, sample) < 1e-4
     obj.pose.bones["lForeArm"].constraints.remove(constraint)
     track = obj.animation_data.nla_tracks.new()  # the same take, pushed under it on the NLA
     track.strips.new("base", 1, obj.animation_data.action.copy())
     take = io.read_take(obj, 1, 344)
-    assert take.path == "evaluated" and "NLA strips" in take.reasons
+    assert take.path == "evaluated" and [r.code for r in take.reasons] == ["nla"]
     assert _against_blender(obj, take, sample) < 1e-4
 
 
@@ -143,8 +143,8 @@ def test_writing_keeps_sparse_key_frames_and_their_interpolation(blender, cmu_di
         frames_before, frames_after = before[path][0].reshape(-1, 2)[:, 0], after[path][0].reshape(-1, 2)[:, 0]
         assert np.array_equal(frames_before, frames_after), path  # the same frames: none added
         assert np.array_equal(before[path][3], after[path][3]), path  # the same interpolation
-    assert '"read_path": "evaluated"' in bpy.data.objects["02_01"].eld_last_summary
-    assert '"gaps_filled": 0' in bpy.data.objects["02_01"].eld_last_summary  # sparse is not missing
+    summary = json.loads(bpy.data.objects["02_01"].eld_last_summary)
+    assert summary["read_path"] == "evaluated" and summary["gaps_filled"] == 0  # sparse is not missing
 
 
 def test_a_custom_frame_range_leaves_keys_outside_it_alone(blender, cmu_dir, tmp_path):

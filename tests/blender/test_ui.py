@@ -45,10 +45,12 @@ def test_panels_show_the_armature_the_map_the_model_and_after_a_run_its_summary(
     assert ("label", "Select an armature") in empty.log
     import_bvh(cmu_dir / "02_01.bvh", tmp_path)
     before = RecordingLayout()
+    loaded = dict(addon("inference")._loaded)
     ui.draw_denoise_panel(before, bpy.context)
+    assert addon("inference")._loaded == loaded  # a draw loads no model
     text = _texts(before.log)
     assert "Armature: 02_01" in text and "Action: 02_01" in text and "Frames 1-344 at 120 fps" in text
-    assert "Joints mapped: 22 of 22" in text and "Model: eld 0.1.0 (120-frame windows)" in text
+    assert "Joints mapped: 22 of 22" in text and "Model: eld" in text
     assert "anim.eld_denoise" in text and "Last run" not in text
     compare = RecordingLayout()
     ui.draw_compare_panel(compare, bpy.context)
@@ -58,6 +60,7 @@ def test_panels_show_the_armature_the_map_the_model_and_after_a_run_its_summary(
     ui.draw_denoise_panel(after, bpy.context)
     text = _texts(after.log)
     assert "Last run" in text and "344 frames" in text and "Correction: mean" in text and "Bone-length error" in text
+    assert "Model: eld 0.1.0 (120-frame windows)" in text
     compare = RecordingLayout()
     ui.draw_compare_panel(compare, bpy.context)
     text = _texts(compare.log)

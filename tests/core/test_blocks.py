@@ -5,8 +5,9 @@ import pytest
 
 from eld_blender.core.blocks import CHUNK_FRAMES, MIN_THREAD_FRAMES, frame_blocks, map_blocks
 from eld_blender.core.bvh import read_bvh
-from eld_blender.core.cleanup import CleanupOptions, clean_take
+from eld_blender.core.cleanup import clean_take
 from eld_blender.core.jointset import CMU_BVH_JOINT_MAP
+from eld_blender.core.options import DenoiseOptions
 from eld_blender.core.rotations import euler_to_matrix
 from eld_blender.core.skeleton import Motion, local_transforms
 from eld_blender.inference import load_model
@@ -42,7 +43,7 @@ def test_cleanup_on_two_threads_gives_what_one_thread_gives(cmu_dir):
     assert len(frame_blocks(long.n_frames, 2)) == 2
     one, two = (
         clean_take(
-            long.skeleton, noisy, translations, resolved, load_model("eld", threads), CleanupOptions(threads=threads)
+            long.skeleton, noisy, translations, resolved, load_model("eld", threads), DenoiseOptions(threads=threads)
         )  # fmt: skip
         for threads in (1, 2)
     )

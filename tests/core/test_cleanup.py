@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 
 from eld_blender.core.bvh import read_bvh
-from eld_blender.core.cleanup import Z_UP_TO_Y_UP, CleanupError, CleanupOptions, clean_take, model_joint_positions
+from eld_blender.core.cleanup import Z_UP_TO_Y_UP, CleanupError, clean_take, model_joint_positions
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.corruption import add_jitter_cm
 from eld_blender.core.geometry import solve_pose
 from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, JointMap
 from eld_blender.core.metrics import rmse_cm
+from eld_blender.core.options import DenoiseOptions
 from eld_blender.core.skeleton import local_transforms
 from eld_blender.inference import load_model
 
@@ -56,7 +57,7 @@ def test_cleanup_with_the_shipped_model_reduces_the_error(noisy_take):
 
 def test_identity_model_and_zero_strength_change_nothing(noisy_take):
     skeleton, rot, trans, resolved, _ = noisy_take
-    for model, options in ((IdentityModel(), CleanupOptions()), (load_model("eld"), CleanupOptions(strength=0.0))):
+    for model, options in ((IdentityModel(), DenoiseOptions()), (load_model("eld"), DenoiseOptions(strength=0.0))):
         result = clean_take(skeleton, rot, trans, resolved, model, options)
         assert np.abs(result.cleaned_positions - result.original_positions).max() < 1e-6
         assert result.summary["max_correction_cm"] < 1e-6
@@ -83,7 +84,7 @@ def test_missing_keys_without_fill_gaps_are_refused(noisy_take):
     missing[10:20, 5] = True
     with pytest.raises(CleanupError, match="10 frames have missing or NaN keys"):
         clean_take(
-            skeleton, rot, trans, resolved, IdentityModel(), CleanupOptions(fill_gaps=False), missing_keys=missing
+            skeleton, rot, trans, resolved, IdentityModel(), DenoiseOptions(fill_gaps=False), missing_keys=missing
         )
 
 
@@ -98,7 +99,8 @@ def test_a_clean_take_keeps_its_motion_and_a_cleaned_take_is_not_cleaned_again(c
     time changes by at most 0.05 cm at 60 fps and up, and below 60 fps (where the target is not met:
     docs/RESULTS.md, "Do no harm": a fast dance at 30 fps moves by half as much again) by less than
     the first cleanup changed it."""
-    from model_export.evaluate import glitches_at_rate, motion_at_rate
+    from eld_blender.core.protocols import motion_at_rate
+    from model_export.evaluate import glitches_at_rate
 
     model = load_model("eld")
     step = 120 // fps

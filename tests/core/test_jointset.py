@@ -62,9 +62,7 @@ def test_a_map_naming_absent_bones_reports_them():
     assert "head" in resolved.missing and "hip" not in resolved.missing
 
 
-def test_joint_map_json_round_trip_and_validation():
-    again = JointMap.from_json(CMU_BVH_JOINT_MAP.to_json())
-    assert again == CMU_BVH_JOINT_MAP
+def test_a_map_of_unknown_joints_or_ends_is_refused():
     with pytest.raises(ValueError):
         JointMap({"elbow": BonePoint("x")})
     with pytest.raises(ValueError):
