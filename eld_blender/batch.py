@@ -11,8 +11,7 @@ every file succeeded (or was skipped), 1 when any failed, 2 for bad usage.
 
 * .bvh: read and written by the add-on's own BVH reader and writer (the file's hierarchy, channel
   layout, units and Y-up axes are kept, which Blender's BVH exporter does not), cleaned by the
-  same core path as the operator (``core.cleanup.clean_take``) with the rig seen Z up as Blender's
-  importer shows it.
+  operator's own steps (``worker.clean``) with the rig seen Z up as Blender's importer shows it.
 * .fbx: Blender's FBX importer, the operator's worker (``denoise.denoise_armature``) on every
   animated armature, Blender's FBX exporter.
 * .blend: opened, every animated armature cleaned by the operator's worker (the original action
