@@ -19,7 +19,6 @@ from eld_blender.core.corruption import (
     gap_mask,
     random_occlusion_mask,
 )
-from eld_blender.core.geometry import project_bone_lengths
 from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from eld_blender.core.normalize import ModelSpace, bone_lengths
 from eld_blender.core.pipeline import PipelineSettings, window_inputs
@@ -115,12 +114,8 @@ def sample_window(
     return crop, source_fps * speed / step
 
 
-def training_corruption(
-    clean: npt.NDArray, rng: np.random.Generator, rigid: float = 0.0
-) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
-    """A training corruption: jitter (SNR 1-30 dB or 0-4 cm), gaps, occlusions, spikes. NaN marks missing.
-    In a ``rigid`` share of the windows the jitter is in the bone rotations, as a solver leaves it in
-    a rig: each joint put back at its bone's length from its (already moved) parent."""
+def training_corruption(clean: npt.NDArray, rng: np.random.Generator) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
+    """A training corruption: jitter (SNR 1-30 dB or 0-4 cm), gaps, occlusions, spikes. NaN marks missing."""
     n_frames, n_joints = clean.shape[:2]
     noisy = clean
     kind = rng.random()
@@ -128,8 +123,6 @@ def training_corruption(
         noisy, _ = add_jitter_snr(noisy, rng.uniform(1.0, 30.0), rng)
     elif kind < 0.9:
         noisy = add_jitter_cm(noisy, rng.uniform(0.0, 4.0), rng)
-    if rigid and rng.random() < rigid:
-        noisy = project_bone_lengths(noisy, bone_lengths(clean[:1])[0], sweeps=0)
     missing = np.zeros((n_frames, n_joints), dtype=bool)
     if rng.random() < 0.5:
         joint = LEFT_KNEE if rng.random() < 0.5 else int(rng.integers(1, n_joints))

@@ -63,7 +63,6 @@ ABLATIONS = {
     "zero_fill": lambda cfg, ch: (cfg, dict(ch, fill="zero")),
     "world_fill": lambda cfg, ch: (cfg, dict(ch, fill="interpolate")),  # gaps filled in world space
     "no_root_track": lambda cfg, ch: (cfg, dict(ch, root_track=False)),
-    "no_rigid": lambda cfg, ch: (cfg, dict(ch, rigid=0.0)),
 }
 # Per-config training choices beyond the model itself. The paper's settings (and the BRA comparator,
 # trained like it) use none of our changes.
@@ -77,7 +76,6 @@ PAPER_TRAINING = dict(
     relative_loss=False,
     cosine=False,
     root_track=False,
-    rigid=0.0,
 )
 TRAINING = {
     "eld_paper": PAPER_TRAINING,
@@ -94,8 +92,6 @@ TRAINING = {
         relative_loss=True,
         cosine=True,
         root_track=True,
-        # a third of the windows with their jitter in the bone rotations, as a rig's channels carry it
-        rigid=1 / 3,
     ),
     "bra": PAPER_TRAINING,
 }
@@ -136,14 +132,14 @@ def loss_terms(
     return position.mean(), bone.mean()
 
 
-def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None, rigid=0.0):
+def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None):
     pairs = epoch_windows(takes, settings.window, hop, rng)
     for i in range(0, len(pairs), batch_size):
         xs, ys = [], []
         for k, (take_index, start) in enumerate(pairs[i : i + batch_size]):
             local = rng if fixed_corruption_seed is None else np.random.default_rng(fixed_corruption_seed + i + k)
             clean, fps = sample_window(takes[take_index], start, settings.window, aug, local)
-            noisy, missing = training_corruption(clean, local, rigid)
+            noisy, missing = training_corruption(clean, local)
             x, y = make_example(clean, noisy, missing, settings, reference, fps)
             xs.append(x)
             ys.append(y)
@@ -259,9 +255,7 @@ def train(args: argparse.Namespace) -> dict:
     history, best = [], None
     for epoch in range(1, epochs + 1):
         start = time.time()
-        epoch_batches = batches(
-            train_takes, settings, reference, choices["augment"], rng, batch_size, hop, None, choices["rigid"]
-        )
+        epoch_batches = batches(train_takes, settings, reference, choices["augment"], rng, batch_size, hop)
         losses = _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, args.smoke)
         seconds = time.time() - start
         val_loss, val_rmse = evaluate_loss(
@@ -285,9 +279,7 @@ def train(args: argparse.Namespace) -> dict:
         "state_dict": best["state_dict"],
         "pipeline": asdict(settings),
         "subjects": {k: list(v) for k, v in SPLIT.items()},
-        "training": dict(
-            vars(args), augment=asdict(choices["augment"]), rigid=choices["rigid"], best_epoch=best["epoch"]
-        ),
+        "training": dict(vars(args), augment=asdict(choices["augment"]), best_epoch=best["epoch"]),
         "history": history,
         "version": VERSION,
     }

@@ -4,28 +4,20 @@ import numpy as np
 import pytest
 
 from eld_blender.core.cmu import take_model_positions
-from eld_blender.core.jointset import MODEL_PARENTS
-from eld_blender.core.normalize import bone_lengths
 from model_export.data import Augment, TrainingTake, sample_window, training_corruption
 
 
-def test_rigid_windows_keep_every_bone_length_and_the_default_stream_is_unchanged(cmu_dir):
-    """A rigid window's jitter is in the bone rotations: every seen bone keeps its length while the
-    joints still move by about the jitter; without the share, the corruption stream is the old one."""
+def test_training_corruption_hides_what_it_marks_and_is_reproducible(cmu_dir):
+    """NaN exactly where a joint is marked missing, jitter in about nine windows of ten, and one seed
+    one corruption (training runs are reproducible)."""
     clean = take_model_positions(cmu_dir / "09_01.bvh")[0][:120]
-    rest = bone_lengths(clean[:1])[0]
-    kept, moved = [], 0
+    moved = 0
     for seed in range(40):
-        noisy, missing = training_corruption(clean, np.random.default_rng(seed), rigid=1.0)
-        seen = ~(missing | missing[:, MODEL_PARENTS])[:, 1:]
-        error = np.abs(bone_lengths(noisy)[:, 1:] - rest[1:])[seen]
-        kept.append(np.mean(error < 1e-6))  # spikes come after, off their bones
+        noisy, missing = training_corruption(clean, np.random.default_rng(seed))
+        np.testing.assert_array_equal(np.isnan(noisy).any(axis=-1), missing)
+        np.testing.assert_array_equal(noisy, training_corruption(clean, np.random.default_rng(seed))[0])
         moved += bool(np.nanmax(np.abs(noisy - clean)) > 0.05)
-        a = training_corruption(clean, np.random.default_rng(seed))
-        b = training_corruption(clean, np.random.default_rng(seed), rigid=0.0)
-        np.testing.assert_array_equal(a[0], b[0])  # older models' training stays reproducible
-    assert min(kept) > 0.98 and np.median(kept) == 1.0
-    assert moved >= 30  # jitter in nine windows of ten
+    assert moved >= 30
 
 
 def test_training_windows_are_the_take_as_captured_at_their_rate(cmu_dir):
