@@ -845,6 +845,24 @@ def armature_action_problem(obj: bpy.types.Object | None) -> str | None:
     return None
 
 
+def bone_names(obj: bpy.types.Object) -> list[str]:
+    return [b.name for b in obj.data.bones]
+
+
+def has_bone(obj: bpy.types.Object, name: str) -> bool:
+    return name in obj.pose.bones
+
+
+def action_name(obj: bpy.types.Object) -> str:
+    return obj.animation_data.action.name
+
+
+def action_frames(obj: bpy.types.Object) -> tuple[int, int]:
+    """The action's keyed frame range (first, last)."""
+    start, end = obj.animation_data.action.frame_range
+    return int(start), int(end)
+
+
 def scene_fps(scene: bpy.types.Scene | None = None) -> float:
     render = (scene or bpy.context.scene).render
     return render.fps / render.fps_base

@@ -42,7 +42,7 @@ def joint_map_for(obj: bpy.types.Object, preset: str = "AUTO") -> JointMap:
             raise DenoiseError("the armature has no custom joint map: fill it from a preset first")
         return JointMap(points, name="custom")
     try:
-        return joint_map_from_names([b.name for b in obj.data.bones], preset)
+        return joint_map_from_names(blender_io.bone_names(obj), preset)
     except JointMapError as exc:
         raise DenoiseError(str(exc)) from exc
 
@@ -106,7 +106,7 @@ def _write(obj, take, result, bones: list[int], options: DenoiseOptions, report,
     stage("plan")
     users = blender_io.other_action_users(obj)
     if users:
-        report({"WARNING"}, f"action {obj.animation_data.action.name!r} has {users + 1} users: all of them change")
+        report({"WARNING"}, f"action {blender_io.action_name(obj)!r} has {users + 1} users: all of them change")
     blender_io.write_keys(obj, plans, keep_original=options.keep_original)
     stage("write")
     return int(sum(len(p.co) for p in plans))
@@ -144,7 +144,7 @@ def denoise_armature(
         summary = dict(result.summary)
         stage.seconds.update(summary.pop("seconds"))
         summary.update(
-            armature=obj.name, action=obj.animation_data.action.name, frame_start=read.first,
+            armature=obj.name, action=blender_io.action_name(obj), frame_start=read.first,
             frame_end=read.last, frame_step=read.take.frame_step, read_path=read.take.path,
             joint_map=options.joint_map,
         )  # fmt: skip

@@ -163,7 +163,7 @@ class ANIM_OT_eld_select_bone(bpy.types.Operator):
 
     def execute(self, context):
         obj = context.active_object
-        if self.bone not in obj.pose.bones:
+        if not blender_io.has_bone(obj, self.bone):
             self.report({"ERROR"}, f"{obj.name!r} has no bone {self.bone!r}")
             return {"CANCELLED"}
         blender_io.select_bone_curves(obj, self.bone)

@@ -2,7 +2,16 @@
 
 import bpy
 
-from .blender_io import armature_action_problem, kept_original, last_summary, scene_fps
+from .blender_io import (
+    action_frames,
+    action_name,
+    armature_action_problem,
+    bone_names,
+    kept_original,
+    last_summary,
+    original_action_name,
+    scene_fps,
+)
 from .core.options import shown_fields
 from .core.rates import MAX_FPS, MIN_FPS
 from .prefs import preference_options
@@ -13,7 +22,7 @@ def _joint_map_status(layout, obj, preset: str) -> None:
     from .denoise import DenoiseError, joint_map_for
 
     try:
-        resolved = joint_map_for(obj, preset).resolve([b.name for b in obj.data.bones])
+        resolved = joint_map_for(obj, preset).resolve(bone_names(obj))
     except DenoiseError as exc:
         layout.label(text=str(exc), icon="ERROR")
         return
@@ -55,11 +64,10 @@ def draw_denoise_panel(layout, context) -> None:
     if armature_action_problem(obj):
         col.label(text="No action", icon="ERROR")
     else:
-        action = obj.animation_data.action
-        start, end = action.frame_range
-        col.label(text=f"Action: {action.name}", icon="ACTION")
+        start, end = action_frames(obj)
+        col.label(text=f"Action: {action_name(obj)}", icon="ACTION")
         fps = scene_fps(context.scene)
-        col.label(text=f"Frames {int(start)}-{int(end)} at {fps:.4g} fps")
+        col.label(text=f"Frames {start}-{end} at {fps:.4g} fps")
         if not MIN_FPS <= fps <= MAX_FPS:
             col.label(text="Rate outside 23.976-240 fps: not cleaned", icon="ERROR")
     _joint_map_status(col, obj, settings.joint_map)
@@ -108,7 +116,7 @@ def draw_compare_panel(layout, context, most_changed: int = 5) -> None:
         layout.label(text="No kept original of this action: denoise with Keep Original on", icon="INFO")
         return
     layout.prop(context.scene.eld_settings, "show_compare")
-    layout.label(text=f"Original: {obj.eld_original_action.name}", icon="ACTION")
+    layout.label(text=f"Original: {original_action_name(obj)}", icon="ACTION")
     summary = last_summary(obj)
     if summary and summary.get("bones"):
         col = layout.column(align=True)
