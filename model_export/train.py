@@ -12,9 +12,11 @@ so every epoch sees new noise on the same clean windows. The loss is the paper's
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -46,24 +48,30 @@ DEFAULTS = dict(
     seed=0,
     threads=2,
     smoke=False,
-    ablate="",  # comma-separated changes to undo from the config, for ablations: see ABLATIONS
+    ablate="",  # comma-separated ablations to apply (files in ablations/, see ABLATIONS_DIR)
     init="",  # a checkpoint of the same config to start from (fine-tuning); "" trains from scratch
     relative_floor_cm=2.0,  # the relative loss's floor (see RELATIVE_FLOOR); smaller weighs small jitter more
 )
-# Each improvement of `eld` over `eld_paper` can be switched off to measure what it brings.
-ABLATIONS = {
-    "no_bank": lambda cfg, ch: (replace(cfg, smoothing_scales=(), linear_scales=(), quadratic_scales=()), ch),
-    "plain_bank": lambda cfg, ch: (replace(cfg, linear_scales=(), quadratic_scales=()), ch),
-    "no_mix_gain": lambda cfg, ch: (replace(cfg, mix_gain=1.0), ch),
-    "no_heading": lambda cfg, ch: (cfg, dict(ch, heading=False)),
-    "no_augment": lambda cfg, ch: (cfg, dict(ch, augment=Augment())),
-    "no_relative": lambda cfg, ch: (cfg, dict(ch, relative_loss=False)),
-    "causal": lambda cfg, ch: (replace(cfg, bidirectional=False), ch),
-    "no_mask": lambda cfg, ch: (replace(cfg, mask_input=False), ch),
-    "zero_fill": lambda cfg, ch: (cfg, dict(ch, fill="zero")),
-    "world_fill": lambda cfg, ch: (cfg, dict(ch, fill="interpolate")),  # gaps filled in world space
-    "no_root_track": lambda cfg, ch: (cfg, dict(ch, root_track=False)),
-}
+# Each improvement of `eld` over `eld_paper` can be undone to measure what it brings: one small
+# config file per ablation beside this file (ablations/NAME.json: "model" fields of ELDConfig and
+# "training" choices to replace), named with --ablate NAME[,NAME].
+ABLATIONS_DIR = Path(__file__).with_name("ablations")
+
+
+def ablations() -> list[str]:
+    return sorted(p.stem for p in ABLATIONS_DIR.glob("*.json"))
+
+
+def ablated(cfg: ELDConfig, choices: dict, name: str) -> tuple[ELDConfig, dict]:
+    """The config and training choices with ``ablations/name.json`` applied."""
+    change = json.loads((ABLATIONS_DIR / f"{name}.json").read_text())
+    model = {k: tuple(v) if isinstance(v, list) else v for k, v in change.get("model", {}).items()}
+    training = dict(change.get("training", {}))
+    if "augment" in training:
+        training["augment"] = Augment(**training["augment"])
+    return replace(cfg, **model), dict(choices, **training)
+
+
 # Per-config training choices beyond the model itself. The paper's settings (and the BRA comparator,
 # trained like it) use none of our changes.
 PAPER_TRAINING = dict(
@@ -173,7 +181,7 @@ def _configured(args: argparse.Namespace) -> tuple[ELDConfig, dict]:
     if choices["dropout"] is not None:
         cfg = replace(cfg, dropout=choices["dropout"])
     for name in filter(None, args.ablate.split(",")):
-        cfg, choices = ABLATIONS[name](cfg, choices)
+        cfg, choices = ablated(cfg, choices, name)
     return cfg, choices
 
 
@@ -303,9 +311,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.config not in CONFIGS:
         parser.error(f"--config must be one of {sorted(CONFIGS)}")
-    unknown = set(filter(None, args.ablate.split(","))) - set(ABLATIONS)
+    unknown = set(filter(None, args.ablate.split(","))) - set(ablations())
     if unknown:
-        parser.error(f"unknown ablation {sorted(unknown)}; known: {sorted(ABLATIONS)}")
+        parser.error(f"unknown ablation {sorted(unknown)}; known: {ablations()}")
     return args
 
 

@@ -103,3 +103,17 @@ def test_the_batch_refuses_a_nan_model_as_bad_usage_before_any_file(tmp_path, cm
         main([str(cmu_dir / "02_01.bvh"), "-o", str(tmp_path / "out"), "--model", model])
     assert exit_info.value.code == 2 and "gave NaN or infinite output" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_every_ablation_file_undoes_something_real_of_the_shipped_config():
+    """Each ablations/NAME.json names fields that exist, changes the shipped eld, and still builds."""
+    from model_export.model import CONFIGS, build
+    from model_export.train import TRAINING, ablated, ablations
+
+    names = ablations()
+    assert {"no_bank", "causal", "no_mask", "zero_fill", "no_augment"} <= set(names)
+    for name in names:
+        cfg, choices = ablated(CONFIGS["eld"], TRAINING["eld"], name)
+        assert set(choices) == set(TRAINING["eld"]), name  # no made-up training choice
+        assert (cfg, choices) != (CONFIGS["eld"], TRAINING["eld"]), name
+        build(cfg)
