@@ -64,9 +64,9 @@ DEFAULT_MODELS = (
 )
 WRISTS = [MODEL_JOINTS.index("rHand"), MODEL_JOINTS.index("lHand")]
 FAST_TYPES = ("boxing", "martial")
-#: A reference joint faster than this is a capture glitch, not motion. In the 45 takes outside the
-#: dance set the fastest joint moves at 20.8 m/s (a toe in 09_12), a martial-arts kick at 13.8;
-#: eight of the 15 dance takes of subject 05 spin the right leg about the hip at up to 107 m/s.
+#: A reference joint faster than this is a capture glitch, not motion: above every joint of the takes
+#: outside the dance set, below the dance takes' leg spins (docs/RESULTS.md, "Frames whose reference
+#: is a capture glitch").
 GLITCH_SPEED_MPS = 25.0
 #: frames either side of a glitch frame that are not scored either (the spin's slow turn-around
 #: frames, where the reference is just as wrong)
