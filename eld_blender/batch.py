@@ -11,10 +11,10 @@ every file succeeded (or was skipped), 1 when any failed, 2 for bad usage.
 
 * .bvh: read and written by the add-on's own BVH reader and writer (the file's hierarchy, channel
   layout, units and Y-up axes are kept, which Blender's BVH exporter does not), cleaned by the
-  operator's own steps (``worker.clean``) with the rig seen Z up as Blender's importer shows it.
-* .fbx: Blender's FBX importer, the operator's worker (``denoise.denoise_armature``) on every
+  operator's own steps (``steps.clean``) with the rig seen Z up as Blender's importer shows it.
+* .fbx: Blender's FBX importer, the operator's own ``denoise.denoise_armature`` on every
   animated armature, Blender's FBX exporter.
-* .blend: opened, every animated armature cleaned by the operator's worker (the original action
+* .blend: opened, every animated armature cleaned by ``denoise.denoise_armature`` (the original action
   kept with a fake user, as the operator does), saved as a copy.
 
 ``--jobs N`` cleans N files at once, each on one core: this process and N - 1 worker processes of
@@ -317,12 +317,12 @@ def _check_memory(path: Path) -> None:
 
 
 def process_bvh(path: Path, target: Path, options: Options) -> dict:
-    """A BVH file through the cleanup without Blender: its own reader and writer, the worker's steps."""
+    """A BVH file through the cleanup without Blender: its own reader and writer, the shared steps."""
     from .core.bvh import read_bvh, write_bvh
     from .core.geometry import motion_from_pose
     from .core.jointmaps import joint_map_from_names
     from .core.skeleton import local_transforms
-    from .worker import TakeToClean, analyse, clean, resolve_joints
+    from .steps import TakeToClean, analyse, clean, resolve_joints
 
     _check_memory(path)
     motion = read_bvh(path)
@@ -378,7 +378,7 @@ def _unregister() -> None:
 
 
 def process_blender(path: Path, target: Path, options: Options) -> dict:
-    """An .fbx or .blend file: every animated armature through the operator's own worker."""
+    """An .fbx or .blend file: every animated armature through the operator's ``denoise_armature``."""
     import bpy
 
     from . import blender_io
@@ -724,7 +724,7 @@ def _stop_children(grace_s: float = 3.0) -> None:
 _in_worker = False
 
 
-def worker(options: Options) -> int:
+def child_process(options: Options) -> int:
     """Read tasks (JSON lines) from stdin, write one record line per task to stdout. A signal, or the
     run that started it going away, stops it at once (its temporary file removed), without a traceback."""
     global _in_worker
@@ -832,7 +832,7 @@ def _finish(args, options: Options, tasks, results: dict[int, dict], stopped: in
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     if args.worker:
-        return worker(Options.from_dict(json.loads(args.inputs[0])))
+        return child_process(Options.from_dict(json.loads(args.inputs[0])))
     options, tasks = _checked_run(args)
     jobs, threads = plan_jobs(args.jobs, len(tasks), os.cpu_count() or 1)
     options = replace(options, denoise=replace(options.denoise, threads=threads))

@@ -835,10 +835,15 @@ def last_summary(obj: bpy.types.Object | None) -> dict | None:
 # --- the scene, the selection and the armature's own settings ------------------------------------
 
 
+def armature_problem(obj: bpy.types.Object | None) -> str | None:
+    """Why ``obj`` is no armature, in the words a poll shows, or None."""
+    return "Select an armature" if obj is None or obj.type != "ARMATURE" else None
+
+
 def armature_action_problem(obj: bpy.types.Object | None) -> str | None:
     """Why ``obj`` cannot be denoised, in the words a poll shows, or None: polls, the worker and the
     panels all ask this one question."""
-    if obj is None or obj.type != "ARMATURE":
+    if armature_problem(obj):
         return "Select an armature with an action"
     if obj.animation_data is None or obj.animation_data.action is None:
         return f"Armature {obj.name!r} has no action"
@@ -873,8 +878,9 @@ def custom_joint_map(obj: bpy.types.Object) -> dict[str, BonePoint]:
     return {i.joint: BonePoint(i.bone, "tail" if i.use_tail else "head") for i in obj.data.eld_joint_map if i.bone}
 
 
-def store_custom_joint_map(obj: bpy.types.Object, joint_map: JointMap) -> None:
-    """Store ``joint_map`` on the armature as its custom map, one row per model joint."""
+def store_custom_joint_map(obj: bpy.types.Object, joint_map: JointMap, scene=None) -> None:
+    """Store ``joint_map`` on the armature as its custom map, one row per model joint, and make it
+    the scene's choice."""
     items = obj.data.eld_joint_map
     items.clear()
     for joint in MODEL_JOINTS:
@@ -883,6 +889,7 @@ def store_custom_joint_map(obj: bpy.types.Object, joint_map: JointMap) -> None:
         point = joint_map.points.get(joint)
         item.bone = point.bone if point else ""
         item.use_tail = bool(point and point.end == "tail")
+    (scene or bpy.context.scene).eld_settings.joint_map = "CUSTOM"
 
 
 def visible_fcurves(obj, space=None) -> list:
@@ -896,6 +903,27 @@ def visible_fcurves(obj, space=None) -> list:
             fc for fc in curves if not fc.data_path.startswith("pose.bones") or fc.data_path.split('"')[1] in chosen
         ]
     return curves
+
+
+def curve_identity(fc) -> tuple[str, int, int]:
+    """(data path, index, key count): what a cache of a curve's keys is keyed by."""
+    return fc.data_path, fc.array_index, len(fc.keyframe_points)
+
+
+def matching_curves(curves, others) -> list[tuple]:
+    """(curve, the curve of ``others`` on the same channel) for each curve that has one."""
+    by_path = {(fc.data_path, fc.array_index): fc for fc in others}
+    pairs = [(fc, by_path.get((fc.data_path, fc.array_index))) for fc in curves]
+    return [(fc, other) for fc, other in pairs if other is not None]
+
+
+def display_scale(fc, scene) -> float:
+    """The Graph Editor shows rotations in degrees when the scene's rotation unit is degrees."""
+    rotation = "rotation_euler" in fc.data_path or fc.data_path.endswith("rotation_axis_angle")
+    degrees = scene.unit_settings.system_rotation == "DEGREES"
+    if fc.data_path.endswith("rotation_axis_angle") and fc.array_index != 0:
+        rotation = False  # the axis is not an angle
+    return 180.0 / np.pi if rotation and degrees else 1.0
 
 
 # --- the kept original ---------------------------------------------------------------------------

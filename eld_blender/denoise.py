@@ -2,7 +2,7 @@
 
 Like Blender's ``import_bvh.load``, it takes its options (one ``core.options.DenoiseOptions``) and a
 ``report`` callable, so it runs the same inside the operator, from ``batch.py`` and from tests. The
-cleanup itself is ``worker.clean``, which the batch's BVH path calls too. Everything is computed
+cleanup itself is ``steps.clean``, which the batch's BVH path calls too. Everything is computed
 before anything is written; a failure raises :class:`DenoiseError` and leaves the action as it was.
 """
 
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from . import blender_io, worker
+from . import blender_io, steps
 from .core.cleanup import MIN_FRAMES, CleanupError, StageTimer
 from .core.jointmaps import JointMapError, joint_map_from_names
 from .core.jointset import JointMap, ResolvedJointMap
@@ -64,15 +64,15 @@ def _read(obj, options: DenoiseOptions) -> _Read:
     if last - first + 1 < MIN_FRAMES:
         raise DenoiseError(f"the range {first}-{last} has fewer than {MIN_FRAMES} frames: nothing to clean")
     rig = blender_io.armature_rig(obj)
-    resolved = worker.resolve_joints(joint_map_for(obj, options.joint_map), rig.bone_names, obj.name)
+    resolved = steps.resolve_joints(joint_map_for(obj, options.joint_map), rig.bone_names, obj.name)
     take = blender_io.read_take(obj, first, last, threads=options.threads)
     return _Read(take, resolved, first, last)
 
 
-def _take_to_clean(obj, read: _Read) -> worker.TakeToClean:
+def _take_to_clean(obj, read: _Read) -> steps.TakeToClean:
     take = read.take
     fps = blender_io.scene_fps() / take.frame_step  # a take scaled to the scene's rate on import: its own rate
-    return worker.TakeToClean(
+    return steps.TakeToClean(
         obj.name, take.rig.skeleton, take.rotations, take.translations, fps, read.first, take.root_matrix
     )
 
@@ -134,7 +134,7 @@ def denoise_armature(
         read = _read(obj, options)
         stage("read")
         bones = _bones_to_write(obj, read, options)
-        result = worker.clean(
+        result = steps.clean(
             _take_to_clean(obj, read), read.resolved, options, missing_keys=read.take.missing_joints(read.resolved),
             free_joints=set(bones) if options.only_selected else None, progress=stage,
         )  # fmt: skip
@@ -164,7 +164,7 @@ def analyse_armature(obj: bpy.types.Object, options: DenoiseOptions | None = Non
     options = options or DenoiseOptions()
     try:
         read = _read(obj, options)
-        found = worker.analyse(
+        found = steps.analyse(
             _take_to_clean(obj, read), read.resolved, options, read.take.missing_joints(read.resolved),
             read.take.rig.bone_names,
         )  # fmt: skip

@@ -9,11 +9,10 @@ from .props import denoise_options
 
 
 def _any_armature_poll(cls, context) -> bool:
-    obj = context.active_object
-    if obj is None or obj.type != "ARMATURE":
-        cls.poll_message_set("Select an armature")
-        return False
-    return True
+    problem = blender_io.armature_problem(context.active_object)
+    if problem:
+        cls.poll_message_set(problem)
+    return problem is None
 
 
 def _armature_poll(cls, context) -> bool:
@@ -96,8 +95,7 @@ class ANIM_OT_eld_joint_map_from_preset(bpy.types.Operator):
         except DenoiseError as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
-        blender_io.store_custom_joint_map(obj, joint_map)
-        context.scene.eld_settings.joint_map = "CUSTOM"
+        blender_io.store_custom_joint_map(obj, joint_map, context.scene)
         self.report({"INFO"}, f"joint map from {joint_map.name}: {len(joint_map.points)} of {len(MODEL_JOINTS)} mapped")
         return {"FINISHED"}
 

@@ -10,14 +10,21 @@ add-on re-enabling never leave it pointing at freed data.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
 import numpy.typing as npt
 
-from .blender_io import action_fcurves, curve_keys, kept_original, visible_fcurves
+from .blender_io import (
+    action_fcurves,
+    curve_identity,
+    curve_keys,
+    display_scale,
+    kept_original,
+    matching_curves,
+    visible_fcurves,
+)
 from .prefs import addon_preferences
 
 
@@ -74,19 +81,10 @@ def draw_curves(curves: list[Curve], view: tuple[float, float, float, float], si
 # --- ghost curves for the Graph Editor -----------------------------------------------------------
 
 
-def _display_scale(fc, scene) -> float:
-    """The Graph Editor shows rotations in degrees when the scene's rotation unit is degrees."""
-    rotation = "rotation_euler" in fc.data_path or fc.data_path.endswith("rotation_axis_angle")
-    degrees = scene.unit_settings.system_rotation == "DEGREES"
-    if fc.data_path.endswith("rotation_axis_angle") and fc.array_index != 0:
-        rotation = False  # the axis is not an angle
-    return 180.0 / math.pi if rotation and degrees else 1.0
-
-
 #: The original's keys, read once per curve and kept while the same original is shown: a redraw
-#: then slices arrays instead of reading every key of every curve again (a 100,000-frame take
-#: would take a third of a second per redraw). Keyed by the original's address, which undo and
-#: file loading change, so they never serve stale keys.
+#: then slices arrays instead of reading every key of every curve again, which a long take would
+#: feel on every redraw. Keyed by the original's address, which undo and file loading change, so
+#: they never serve stale keys.
 _ghost_keys: dict[tuple, npt.NDArray[np.float64]] = {}
 _ghost_owner: list[int] = [0]
 
@@ -96,7 +94,7 @@ def _cached_keys(original, ghost) -> npt.NDArray[np.float64]:
     if _ghost_owner[0] != owner:
         _ghost_keys.clear()
         _ghost_owner[0] = owner
-    key = (ghost.data_path, ghost.array_index, len(ghost.keyframe_points))
+    key = curve_identity(ghost)
     if key not in _ghost_keys:
         _ghost_keys[key] = curve_keys(ghost).astype(np.float64)
     return _ghost_keys[key]
@@ -108,17 +106,13 @@ def ghost_curves(obj, frames: tuple[float, float], color, width: float = 1.5, sp
     if original is None:
         return []
     scene = scene or bpy.context.scene
-    by_path = {(fc.data_path, fc.array_index): fc for fc in action_fcurves(obj, original) or []}
     out = []
-    for fc in visible_fcurves(obj, space):
-        ghost = by_path.get((fc.data_path, fc.array_index))
-        if ghost is None:
-            continue
+    for fc, ghost in matching_curves(visible_fcurves(obj, space), action_fcurves(obj, original) or []):
         keys = _cached_keys(original, ghost)
         start = np.searchsorted(keys[:, 0], frames[0] - 1, side="left")  # keys are sorted by frame
         stop = np.searchsorted(keys[:, 0], frames[1] + 1, side="right")
         points = keys[start:stop].copy()
-        points[:, 1] *= _display_scale(fc, scene)
+        points[:, 1] *= display_scale(fc, scene)
         out.append(Curve(points, tuple(color), width))
     return out
 

@@ -14,25 +14,17 @@ import numpy.typing as npt
 
 from .core.jointset import MODEL_JOINTS
 from .overlay import Curve, draw_curves
-from .prefs import addon_preferences
 
-GHOST = (1.0, 0.55, 0.1, 0.8)  # the add-on preferences' defaults, where the add-on is not enabled
+#: The batch draws where no add-on preferences exist (a factory-started Blender): fixed colours, the
+#: original in the overlay's default ghost colour.
+GHOST = (1.0, 0.55, 0.1, 0.8)
 CLEANED = (0.1, 0.35, 0.9, 1.0)
 JOINTS = ("lHand", "lShin", "head")
 BAND = (1000, 180)  # pixels per band
 
 
-def _colours() -> tuple[tuple, tuple]:
-    """(original, cleaned) RGBA: the preferences' colours where the add-on is enabled."""
-    prefs = addon_preferences()
-    if prefs is None:
-        return GHOST, CLEANED
-    return tuple(prefs.ghost_color[:3]) + (GHOST[3],), tuple(prefs.cleaned_color[:3]) + (CLEANED[3],)
-
-
 def band_curves(before: npt.NDArray, after: npt.NDArray, joint: str):
     """The two curves of one band and the view rectangle that shows them (frame, height in cm)."""
-    ghost, cleaned = _colours()
     j = MODEL_JOINTS.index(joint)
     frames = np.arange(len(before), dtype=np.float64)
     heights = np.concatenate([before[:, j, 1], after[:, j, 1]])
@@ -41,8 +33,8 @@ def band_curves(before: npt.NDArray, after: npt.NDArray, joint: str):
     margin = 0.08 * max(high - low, 1e-3)
     view = (0.0, low - margin, float(max(len(before) - 1, 1)), high + margin)
     curves = [
-        Curve(np.stack([frames, before[:, j, 1]], axis=-1), ghost, 1.5),
-        Curve(np.stack([frames, after[:, j, 1]], axis=-1), cleaned, 2.0),
+        Curve(np.stack([frames, before[:, j, 1]], axis=-1), GHOST, 1.5),
+        Curve(np.stack([frames, after[:, j, 1]], axis=-1), CLEANED, 2.0),
     ]
     return curves, view
 

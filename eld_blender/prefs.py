@@ -33,15 +33,6 @@ class EldPreferences(bpy.types.AddonPreferences):
         name="Original Curve Opacity", min=0.0, max=1.0, default=0.45, subtype="FACTOR"
     )
     ghost_width: bpy.props.FloatProperty(name="Original Curve Width", min=0.5, max=6.0, default=2.0)
-    cleaned_color: bpy.props.FloatVectorProperty(
-        name="Cleaned Curve Colour (pictures)",
-        description="Colour of the cleaned curves in the batch's before/after pictures",
-        subtype="COLOR",
-        size=3,
-        min=0.0,
-        max=1.0,
-        default=(0.1, 0.35, 0.9),
-    )
 
     def draw(self, context):
         layout = self.layout
@@ -49,7 +40,7 @@ class EldPreferences(bpy.types.AddonPreferences):
         layout.prop(self, "custom_model_path")
         box = layout.box()
         box.label(text="Compare with original")
-        for name in ("ghost_color", "ghost_opacity", "ghost_width", "cleaned_color"):
+        for name in ("ghost_color", "ghost_opacity", "ghost_width"):
             box.prop(self, name)
 
 

@@ -6,6 +6,7 @@ from .blender_io import (
     action_frames,
     action_name,
     armature_action_problem,
+    armature_problem,
     bone_names,
     kept_original,
     last_summary,
@@ -56,8 +57,8 @@ def _model_label(layout, model: str, context) -> None:
 def draw_denoise_panel(layout, context) -> None:
     settings = context.scene.eld_settings
     obj = context.active_object
-    if obj is None or obj.type != "ARMATURE":
-        layout.label(text="Select an armature", icon="ARMATURE_DATA")
+    if armature_problem(obj):
+        layout.label(text=armature_problem(obj), icon="ARMATURE_DATA")
         return
     col = layout.column(align=True)
     col.label(text=f"Armature: {obj.name}", icon="ARMATURE_DATA")

@@ -171,8 +171,8 @@ class GaussianBank(nn.Module):
 
     Smoothing a window of fixed length is one linear map over its frames, so it is applied as a
     (tracks x frames, frames) matrix product: the same numbers as a grouped convolution over the
-    replicate-padded window for degree 0, about six times faster in onnxruntime (one GEMM instead of
-    a depthwise convolution with 73 taps). The matrix holds no trained weights and is not saved.
+    replicate-padded window for degree 0, faster in onnxruntime (one GEMM instead of a depthwise
+    convolution with 73 taps). The matrix holds no trained weights and is not saved.
     """
 
     def __init__(

@@ -37,8 +37,8 @@ LEFT_HIP = MODEL_JOINTS.index("lThigh")
 RIGHT_HIP = MODEL_JOINTS.index("rThigh")
 FILL_MODES = ("zero", "interpolate", "chain")
 #: A model told the rate cleans a take below this rate at twice its rate, in between frames put in
-#: by Catmull-Rom, and hands back its own frames: on the validation takes at 24 and 30 fps this was
-#: better in every cell than the take's own rate, for twice the inference (docs/RESULTS.md).
+#: by Catmull-Rom, and hands back its own frames: better than the take's own rate there, for twice
+#: the inference (docs/RESULTS.md, "Frame rates").
 UPSAMPLE_BELOW_FPS = 50.0
 UPSAMPLE_FACTOR = 2
 #: ... a long one in blocks of this many of its frames, each with this many more either side for

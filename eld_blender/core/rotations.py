@@ -184,14 +184,14 @@ def matrix_to_quaternion(matrices: FloatArray, reference: FloatArray | None = No
 
 def lengths(vectors: FloatArray) -> FloatArray:
     """Euclidean length over the last axis, (..., n) -> (...): as ``np.linalg.norm(v, axis=-1)``,
-    about three times faster on stacks of 3-vectors."""
+    faster on stacks of 3-vectors."""
     vectors = np.asarray(vectors, dtype=np.float64)
     return np.sqrt(np.einsum("...k,...k->...", vectors, vectors))
 
 
 def times_fixed(batch: FloatArray, matrix: FloatArray) -> FloatArray:
     """``batch @ matrix`` for a stack of (..., 3, 3) matrices times one fixed (3, 3) matrix, as one
-    2-D product over all rows (several times faster than numpy's stacked matmul of small matrices)."""
+    2-D product over all rows (faster than numpy's stacked matmul of small matrices)."""
     batch = np.asarray(batch, dtype=np.float64)
     return (batch.reshape(-1, 3) @ np.asarray(matrix, dtype=np.float64)).reshape(batch.shape)
 
