@@ -24,10 +24,10 @@ from .core.detect import jitter_cm, jitter_gate
 from .core.geometry import project_bone_lengths
 from .core.jointset import MODEL_JOINTS
 from .core.normalize import body_scale
+from .core.options import SHIPPED_MODELS
 from .core.pipeline import PipelineSettings, denoise_positions
 
 MODELS_DIR = os.path.join(os.path.dirname(__file__), "models")
-SHIPPED_MODELS = ("eld", "eld_paper")
 INPUT_NAME, OUTPUT_NAME = "motion", "denoised"
 
 

@@ -156,8 +156,6 @@ class _Found:
 
 
 def _check(n_frames: int, joint_map: ResolvedJointMap, options: DenoiseOptions, fps: float) -> float:
-    if not 0.0 <= options.strength <= 1.0:
-        raise CleanupError(f"strength must be between 0 and 1, not {options.strength}")
     try:
         fps = check_fps(fps)
     except FrameRateError as exc:
