@@ -69,7 +69,7 @@ def export(checkpoint_path: str, out_path: str, name: str | None = None) -> floa
     os.makedirs(os.path.dirname(os.path.abspath(out_path)), exist_ok=True)
     temp = out_path + ".part"
     torch.onnx.export(
-        model,
+        model.for_inference(),
         (example,),
         temp,
         input_names=[INPUT_NAME],

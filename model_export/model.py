@@ -33,6 +33,10 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+#: Options removed since (docs/RESULTS.md gives the commit to rerun them), with the value that is
+#: now the only behaviour.
+REMOVED_OPTIONS = {"fit_residual_inputs": True, "identity_track": False}
+
 
 @dataclass(frozen=True)
 class ELDConfig:
@@ -91,7 +95,12 @@ class ELDConfig:
 
     @classmethod
     def from_dict(cls, values: dict) -> ELDConfig:
+        """A config from ``to_dict``; a checkpoint saved before an option was removed loads where it
+        used the behaviour that remains, and is refused otherwise."""
         values = dict(values)
+        for key, kept in REMOVED_OPTIONS.items():
+            if key in values and values.pop(key) != kept:
+                raise ValueError(f"the checkpoint uses {key}={not kept}, which this code no longer has")
         for key in ("encoder_dims", "decoder_dims", "smoothing_scales", "linear_scales", "quadratic_scales"):
             if key in values:
                 values[key] = tuple(values[key])
@@ -258,6 +267,32 @@ class ELD(nn.Module):
         self.decoder = _mlp(
             [features, *cfg.decoder_dims, cfg.n_outputs + extra_out], cfg.dropout, last_activation=False
         )
+        self.folded_mix = False
+
+    def for_inference(self) -> ELD:
+        """The same function, arranged for onnxruntime: the mix's gain folded into the decoder's last
+        layer, its logits per joint then track (a softmax over the last axis), and the weights
+        spread to the 3 coordinates by a fixed matrix product (onnxruntime broadcasts over a
+        trailing axis of 1 element by element, and gathers and softmaxes a middle axis slowly)."""
+        import copy
+
+        cfg = self.cfg
+        model = copy.deepcopy(self).eval()
+        if model.bank is None:
+            return model
+        last = model.decoder[-1]
+        with torch.no_grad():
+            logit_rows = torch.arange(cfg.n_tracks * cfg.n_joints).reshape(cfg.n_tracks, cfg.n_joints).T.flatten()
+            rows = torch.cat([torch.arange(cfg.n_outputs), cfg.n_outputs + logit_rows])
+            gain = torch.ones(len(rows))
+            gain[cfg.n_outputs :] = cfg.mix_gain
+            last.weight.copy_(last.weight[rows] * gain[:, None])
+            last.bias.copy_(last.bias[rows] * gain)
+        spread = torch.zeros(cfg.n_joints, cfg.n_outputs)
+        spread[torch.arange(cfg.n_outputs) // 3, torch.arange(cfg.n_outputs)] = 1.0
+        model.register_buffer("coordinates", spread, persistent=False)
+        model.folded_mix = True
+        return model
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         cfg = self.cfg
@@ -274,6 +309,11 @@ class ELD(nn.Module):
             h = self.temporal(h)
         y = self.decoder(h)
         correction = y[..., : cfg.n_outputs]
+        if smooth is not None and self.folded_mix:
+            b, t = y.shape[:2]
+            weights = torch.softmax(y[..., cfg.n_outputs :].reshape(b, t, cfg.n_joints, cfg.n_tracks), dim=-1)
+            weights = torch.matmul(weights.transpose(2, 3), self.coordinates)  # (b, t, tracks, 3J)
+            return (weights * smooth).sum(dim=2) + correction
         if smooth is not None:  # per frame and joint, a softmax mix of the smoothed tracks
             b, t = y.shape[:2]
             logits = y[..., cfg.n_outputs :].reshape(b, t, cfg.n_tracks, cfg.n_joints, 1)

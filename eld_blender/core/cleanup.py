@@ -72,12 +72,14 @@ POSE_CACHE_FRAMES = 20_000
 def _model_joints_and_pose(
     skeleton, rotations, translations, joint_map, root_matrix, keep_pose: bool = False, blocks=None, threads: int = 1
 ):
-    """World model joints (frames, 22, 3) and, with ``keep_pose``, the armature-space pose per block."""
+    """World model joints (frames, 22, 3) and, with ``keep_pose``, the armature-space pose per block
+    (of the bones that place the model joints: NaN for the others)."""
     out = np.empty((len(rotations), len(joint_map.bone_index), 3))
     top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
+    used = joint_map.bones_used(skeleton.parents)
 
     def work(block: slice):
-        heads, world_rot = forward_kinematics(skeleton, rotations[block], translations[block])
+        heads, world_rot = forward_kinematics(skeleton, rotations[block], translations[block], joints=used)
         points = joint_map.gather(heads, tail_positions(skeleton, heads, world_rot))
         out[block] = points @ top[:3, :3].T + top[:3, 3]
         return (heads, world_rot) if keep_pose else None

@@ -128,7 +128,8 @@ def solve_pose(
     their targets: the least-squares rotation when they span a plane, else the smallest rotation
     that aims them, which keeps the original twist. The translation of the hips' bone (below a root
     bone above the hips too) puts it on its target (frames where that target is NaN keep the
-    original translation). Joints not mapped keep their original local transforms.
+    original translation). Joints not mapped keep their original local transforms; the pose
+    returned is NaN for the bones below no mapped one (they place no model joint).
 
     One loop over the bones in hierarchy order, kept whole: each bone's solve needs its parent's.
     """
@@ -138,7 +139,9 @@ def solve_pose(
         inverse = np.linalg.inv(np.asarray(root_matrix, dtype=np.float64))
         targets = targets @ inverse[:3, :3].T + inverse[:3, 3]
 
-    orig_pos, orig_rot = original_pose or forward_kinematics(skeleton, rotations, translations)
+    orig_pos, orig_rot = original_pose or forward_kinematics(
+        skeleton, rotations, translations, joints=joint_map.bones_used(skeleton.parents)
+    )
     orig_tails = tail_positions(skeleton, orig_pos, orig_rot)
 
     head_target_of, tail_target_of = _targets_by_bone(joint_map)
@@ -155,7 +158,9 @@ def solve_pose(
     world_rot = np.empty((n_joints, n_frames, 3, 3))
     world_pos = np.empty((n_joints, n_frames, 3))
     hips = int(joint_map.bone_index[ROOT_JOINT]) if not joint_map.use_tail[ROOT_JOINT] else -1
-    for j in range(n_joints):
+    used = joint_map.bones_used(skeleton.parents)
+    world_rot[~used], world_pos[~used] = np.nan, np.nan
+    for j in np.flatnonzero(used):  # the others keep their local transforms and place no model joint
         p = skeleton.parents[j]
         if p < 0:
             parent_rot = np.broadcast_to(np.eye(3), (n_frames, 3, 3))

@@ -103,6 +103,17 @@ class ResolvedJointMap:
     def mapped(self) -> npt.NDArray[np.bool_]:
         return self.bone_index >= 0
 
+    def bones_used(self, parents: npt.NDArray) -> npt.NDArray[np.bool_]:
+        """(bones,) the mapped bones and every bone above them: all that places the model joints
+        (a rig's fingers, face and twist bones are not among them)."""
+        used = np.zeros(len(parents), dtype=bool)
+        for bone in self.bone_index[self.mapped]:
+            b = int(bone)
+            while b >= 0 and not used[b]:
+                used[b] = True
+                b = int(parents[b])
+        return used
+
     def gather(self, heads: npt.NDArray, tails: npt.NDArray) -> npt.NDArray[np.float64]:
         """(..., bones, 3) heads and tails -> (..., model joints, 3); NaN for missing joints."""
         safe = np.maximum(self.bone_index, 0)

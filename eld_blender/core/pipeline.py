@@ -45,6 +45,9 @@ UPSAMPLE_FACTOR = 2
 #: context (over a window at the doubled rate): its doubled frames and windows are held a block at a time.
 UPSAMPLE_BLOCK_FRAMES = 20_000
 UPSAMPLE_MARGIN_FRAMES = 64
+#: Most windows in one model run: small batches keep a run's activations in the core's cache, and
+#: are faster per window than large ones (docs/RESULTS.md, "Inference batch").
+BATCH_WINDOWS = 12
 
 
 @dataclass(frozen=True)
@@ -199,7 +202,7 @@ def denoise_positions(
     run_model: Callable[[npt.NDArray[np.float32]], npt.NDArray],
     settings: PipelineSettings,
     body_scale: float = 1.0,
-    batch_windows: int = 32,
+    batch_windows: int = BATCH_WINDOWS,
     threads: int = 1,
     fps: float | None = None,  # the take's rate (None: the model's own)
 ) -> npt.NDArray[np.float64]:

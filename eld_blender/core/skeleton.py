@@ -127,6 +127,7 @@ def forward_kinematics(
     rotations: npt.NDArray,  # (frames, joints, 3, 3) local rotations
     translations: npt.NDArray | None = None,  # (frames, joints, 3) local translations
     root_matrix: npt.NDArray | None = None,  # (4, 4) object/world transform applied on top
+    joints: npt.NDArray[np.bool_] | None = None,  # (joints,) only these (with all above them); the rest NaN
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """World joint positions (frames, joints, 3) and world frame rotations (frames, joints, 3, 3).
 
@@ -142,7 +143,9 @@ def forward_kinematics(
     world_rot = np.empty((n_joints, n_frames, 3, 3))
     top_rot = np.eye(3) if root_matrix is None else np.asarray(root_matrix)[:3, :3]
     top_pos = np.zeros(3) if root_matrix is None else np.asarray(root_matrix)[:3, 3]
-    for j in range(n_joints):
+    if joints is not None:
+        positions[~joints], world_rot[~joints] = np.nan, np.nan
+    for j in range(n_joints) if joints is None else np.flatnonzero(joints):
         p = skeleton.parents[j]
         if p < 0:
             parent_rot = np.broadcast_to(top_rot, (n_frames, 3, 3))

@@ -59,3 +59,22 @@ def test_root_matrix_moves_and_scales_the_whole_take(cmu_dir):
     np.testing.assert_allclose(moved, plain @ m[:3, :3].T + m[:3, 3], atol=1e-9)
     tails = tail_positions(motion.skeleton, moved, world_rot)
     assert np.isfinite(tails).all()
+
+
+def test_only_the_bones_that_place_the_model_joints_are_posed(cmu_dir):
+    """The mapped bones and those above them: a CMU take's fingers and eyes are left out (NaN), and
+    what is posed is as the whole skeleton's kinematics places it."""
+    from eld_blender.core.jointset import CMU_BVH_JOINT_MAP
+
+    motion = read_bvh(cmu_dir / "02_01.bvh")
+    skel = motion.skeleton
+    used = CMU_BVH_JOINT_MAP.resolve(skel.joint_names).bones_used(skel.parents)
+    names = [skel.joint_names[j] for j in np.flatnonzero(~used)]
+    assert "lIndex1" in names and "rThumb2" in names and "hip" not in names and "lFoot" not in names
+    assert used.sum() == 21, used.sum()
+    t, r = local_transforms(motion)
+    whole, whole_rot = forward_kinematics(skel, r, t)
+    part, part_rot = forward_kinematics(skel, r, t, joints=used)
+    np.testing.assert_array_equal(part[:, used], whole[:, used])
+    np.testing.assert_array_equal(part_rot[:, used], whole_rot[:, used])
+    assert np.isnan(part[:, ~used]).all() and np.isnan(part_rot[:, ~used]).all()

@@ -1,5 +1,6 @@
 """The torch ELD: the paper's architecture as `eld_paper`, and our reading of its LSTNet."""
 
+import pytest
 import torch
 
 from model_export.model import CONFIGS, ELDConfig, GaussianBank, LSTNet, build
@@ -134,3 +135,28 @@ def test_the_default_model_mixes_every_track_and_its_encoder_sees_every_residual
         last.bias[66 + chosen * 22 : 66 + (chosen + 1) * 22] = 1.0
         track = model.bank(x[..., :66])[:, :, chosen]
     torch.testing.assert_close(model(x), track, atol=2e-3 * track.abs().max().item(), rtol=0)
+
+
+def test_the_inference_form_computes_the_same_function():
+    """What is exported (gain folded into the decoder, logits per joint then track, weights spread by
+    a matrix product) gives the trained model's output, for any mix the decoder chooses."""
+    cfg = CONFIGS["eld"]
+    torch.manual_seed(5)
+    model = build(cfg).eval()
+    with torch.no_grad():  # a decoder that prefers different tracks per joint and frame
+        last = [m for m in model.decoder if isinstance(m, torch.nn.Linear)][-1]
+        last.weight.normal_(0.0, 0.3)
+    x = torch.randn(3, cfg.window, cfg.n_inputs) * 0.3
+    folded = model.for_inference()
+    with torch.no_grad():
+        expected, got = model(x), folded(x)
+    torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-5)
+    assert not model.folded_mix  # the trained model is left as it was
+    torch.testing.assert_close(model(x), expected)
+
+
+def test_a_checkpoint_from_before_an_option_was_removed_loads_where_it_used_what_remains():
+    values = {**CONFIGS["eld"].to_dict(), "fit_residual_inputs": True, "identity_track": False}
+    assert ELDConfig.from_dict(values) == CONFIGS["eld"]
+    with pytest.raises(ValueError, match="identity_track"):
+        ELDConfig.from_dict({**values, "identity_track": True})
