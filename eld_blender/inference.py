@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .core.blocks import frame_blocks, map_blocks
-from .core.detect import jitter_cm, jitter_gate
+from .core.detect import correction_gate, jitter_cm, jitter_gate
 from .core.geometry import project_bone_lengths
 from .core.jointset import MODEL_JOINTS
 from .core.normalize import body_scale
@@ -74,12 +74,38 @@ class Denoiser:
         rest_lengths_cm: npt.NDArray | None = None,
         fps: float | None = None,
     ) -> tuple[float, float]:
-        """(share of the model's correction the take should get, its estimated jitter in cm of the
-        reference body): 0 leaves a take with nothing to remove as it is (see core.detect.jitter_gate)."""
+        """(share of the model's correction the take's own jitter allows, its estimated jitter in cm
+        of the reference body): 0 for a take with nothing to remove (see core.detect.jitter_gate)."""
         seen = np.where(np.asarray(missing_mask, dtype=bool)[..., None], np.nan, joint_positions)
         per_joint = jitter_cm(seen, 1.0 / self.body_scale(rest_lengths_cm))
         level = float(np.nanmedian(per_joint)) if np.isfinite(per_joint).any() else float("nan")
         return jitter_gate(per_joint, self.settings.fps if fps is None else fps), level
+
+    def gated_denoise(
+        self,
+        joint_positions: npt.NDArray,  # (frames, 22, 3) cm, Y up, NaN where missing
+        missing_mask: npt.NDArray[np.bool_],
+        rest_lengths_cm: npt.NDArray | None = None,
+        enforce_bone_lengths: bool = True,
+        fps: float | None = None,
+    ) -> tuple[npt.NDArray[np.float64], float, float]:
+        """(cleaned positions, the share of the model's correction taken, the take's jitter in cm).
+
+        The share is what both the take's jitter and the correction's allow: a take with nothing to
+        remove is left as it is without a model run, and a correction without jitter in it (the
+        model reshaping motion it has already cleaned, as in a second pass) is not taken
+        (core.detect.correction_gate)."""
+        share, level = self.jitter_share(joint_positions, missing_mask, rest_lengths_cm, fps)
+        positions, guessed = self._prepared(joint_positions, missing_mask)
+        if share <= 0.0 and not guessed.any():
+            return positions.copy(), 0.0, level  # nothing to fill and nothing to remove: no model run
+        raw = self._model_positions(positions, missing_mask, rest_lengths_cm, fps)
+        full = self._finish(raw, positions, guessed, 1.0, rest_lengths_cm, enforce_bone_lengths)
+        correction = np.where(guessed[..., None], np.nan, positions - full)
+        share = min(share, correction_gate(jitter_cm(correction, 1.0 / self.body_scale(rest_lengths_cm))))
+        if share >= 1.0:
+            return full, share, level
+        return self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths), share, level
 
     def denoise(
         self,
@@ -88,30 +114,42 @@ class Denoiser:
         rest_lengths_cm: npt.NDArray | None = None,  # (22,) the rig's rest bone lengths
         enforce_bone_lengths: bool = True,
         fps: float | None = None,  # the take's rate (None: the model's own)
-        share: float = 1.0,  # how much of the model's correction the seen joints take (jitter_share)
+        share: float = 1.0,  # how much of the model's correction the seen joints take
     ) -> npt.NDArray[np.float64]:
         """Cleaned positions: windowed inference, the seen joints moved ``share`` of the way to the
         model's result, then (optionally) rest bone lengths enforced, the missing joints (the
         model's guesses) taking the corrections from the seen ones."""
-        scale = self.body_scale(rest_lengths_cm)
-        positions = np.asarray(joint_positions, dtype=np.float64)
-        guessed = np.asarray(missing_mask, dtype=bool) | ~np.all(np.isfinite(positions), axis=-1)
+        positions, guessed = self._prepared(joint_positions, missing_mask)
         if share <= 0.0 and not guessed.any():
             return positions.copy()  # nothing to fill and nothing to remove: no model run
-        cleaned = denoise_positions(
+        raw = self._model_positions(positions, missing_mask, rest_lengths_cm, fps)
+        return self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths)
+
+    @staticmethod
+    def _prepared(joint_positions, missing_mask) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+        """(positions as float64, (frames, 22) the joints the model guesses: missing or not finite)."""
+        positions = np.asarray(joint_positions, dtype=np.float64)
+        return positions, np.asarray(missing_mask, dtype=bool) | ~np.all(np.isfinite(positions), axis=-1)
+
+    def _model_positions(self, positions, missing_mask, rest_lengths_cm, fps) -> npt.NDArray[np.float64]:
+        scale = self.body_scale(rest_lengths_cm)
+        return denoise_positions(
             positions, missing_mask, self.run_windows, self.settings, scale, threads=self.threads, fps=fps
         )
+
+    def _finish(self, cleaned, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths):
+        """The seen joints moved ``share`` of the way to the model's ``cleaned``, then rest bone lengths."""
         if share < 1.0:
             cleaned = np.where(guessed[..., None], cleaned, positions + share * (cleaned - positions))
-        if enforce_bone_lengths and rest_lengths_cm is not None:
-            rest, projected = np.asarray(rest_lengths_cm), np.empty_like(cleaned)
+        if not enforce_bone_lengths or rest_lengths_cm is None:
+            return cleaned
+        rest, projected = np.asarray(rest_lengths_cm), np.empty_like(cleaned)
 
-            def project(block: slice) -> None:  # frames are independent: blocks side by side
-                projected[block] = project_bone_lengths(cleaned[block], rest, free=guessed[block])
+        def project(block: slice) -> None:  # frames are independent: blocks side by side
+            projected[block] = project_bone_lengths(cleaned[block], rest, free=guessed[block])
 
-            map_blocks(project, frame_blocks(len(cleaned), self.threads), self.threads)
-            cleaned = projected
-        return cleaned
+        map_blocks(project, frame_blocks(len(cleaned), self.threads), self.threads)
+        return projected
 
 
 def _settings_from_metadata(meta: dict[str, str], path: str) -> PipelineSettings:

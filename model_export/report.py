@@ -335,8 +335,8 @@ def rates_section(records: list[dict]) -> str:
         "`clean`: the clean take through the add-on's path, its capture glitches unscored (found at 120 fps); "
         "`outside repairs`: also leaving out the frames where the add-on found a fault in the clean take "
         "(a spike it filled), with how many frames those were; `ungated`: the model alone, without the "
-        "jitter gate; `second pass`: the 1 cm jitter take's cleaned result cleaned again. The worst motion "
-        "type in brackets.",
+        "gates on the take's jitter and on its correction's; `second pass`: the 1 cm jitter take's cleaned "
+        "result cleaned again. The worst motion type in brackets.",
         "",
         "| rate | clean | outside repairs | repaired frames | ungated | second pass |",
         "|---|---|---|---|---|---|",

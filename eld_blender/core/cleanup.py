@@ -203,12 +203,9 @@ def _detect(skeleton, rotations, translations, joint_map, denoiser, options, roo
 
 def _infer(found: _Found, denoiser, options: DenoiseOptions, fps: float) -> tuple[npt.NDArray, float, float]:
     """(cleaned positions, the share of the correction taken, the take's jitter in cm)."""
-    share, jitter = denoiser.jitter_share(found.positions, found.missing, found.rest_lengths, fps)
-    cleaned = denoiser.denoise(
-        found.positions, found.missing, found.rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths,
-        fps=fps, share=share,
-    )  # fmt: skip
-    return cleaned, share, jitter
+    return denoiser.gated_denoise(
+        found.positions, found.missing, found.rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths, fps=fps
+    )
 
 
 def _apply_strength(cleaned: npt.NDArray, found: _Found, joint_map: ResolvedJointMap, options) -> npt.NDArray:
@@ -269,7 +266,7 @@ def clean_take(
     rotations: npt.NDArray,  # (frames, bones, 3, 3) local rotations, finite
     translations: npt.NDArray,  # (frames, bones, 3) local translations, finite
     joint_map: ResolvedJointMap,
-    denoiser,  # an inference.Denoiser: .denoise, .jitter_share and .body_scale
+    denoiser,  # an inference.Denoiser: .gated_denoise and .body_scale
     options: DenoiseOptions | None = None,  # strength, fill_gaps, enforce_bone_lengths and threads are used
     root_matrix: npt.NDArray | None = None,  # (4, 4) the armature object's world matrix
     missing_keys: npt.NDArray[np.bool_] | None = None,  # (frames, 22) joints whose keys were missing or NaN
@@ -279,7 +276,7 @@ def clean_take(
     fps: float = 120.0,  # the take's frame rate
 ) -> CleanupResult:
     """Denoise one take: detect -> infer -> enforce (strength) -> solve -> measure. A take with no
-    jitter to remove keeps its motion (see detect.jitter_gate)."""
+    jitter to remove keeps its motion (see Denoiser.gated_denoise)."""
     options = options or DenoiseOptions()
     fps = _check(len(rotations), joint_map, options, fps)
     stage = StageTimer(progress)

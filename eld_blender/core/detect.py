@@ -31,6 +31,12 @@ JITTER_DIFFERENCE_ORDER = 8
 #: validation takes: docs/RESULTS.md, "Do no harm").
 JITTER_GATE_CM = 0.18
 JITTER_GATE_WIDTH_CM = 0.1
+#: The same for the jitter of the model's correction (the take minus the model's result): a take
+#: with jitter in it gets a correction that is mostly that jitter, while a take already cleaned
+#: (or clean) gets one that reshapes its motion, with little jitter in it, at every rate (chosen
+#: on the training and validation takes: docs/RESULTS.md, "Do no harm").
+CORRECTION_GATE_CM = 0.25
+CORRECTION_GATE_WIDTH_CM = 0.1
 
 
 def column_medians(values: npt.NDArray) -> npt.NDArray[np.float64]:
@@ -99,6 +105,17 @@ def jitter_gate(jitter_per_joint_cm: npt.NDArray, fps: float) -> float:
         return 1.0
     low = JITTER_GATE_CM * max(1.0, (30.0 / fps) ** 3)
     return float(np.clip((np.median(seen) - low) / JITTER_GATE_WIDTH_CM, 0.0, 1.0))
+
+
+def correction_gate(correction_jitter_per_joint_cm: npt.NDArray) -> float:
+    """The share of the model's correction a take gets, 0 to 1, from the jitter in that correction
+    (:func:`jitter_cm` of the take minus the model's result): 0 where the correction holds no
+    jitter to remove (1 where it cannot be estimated)."""
+    seen = np.asarray(correction_jitter_per_joint_cm, dtype=np.float64)
+    seen = seen[np.isfinite(seen)]
+    if not len(seen):
+        return 1.0
+    return float(np.clip((np.median(seen) - CORRECTION_GATE_CM) / CORRECTION_GATE_WIDTH_CM, 0.0, 1.0))
 
 
 def bone_length_violations(

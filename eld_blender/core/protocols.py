@@ -154,5 +154,6 @@ def addon_missing(positions, missing, denoiser, rest_lengths, check_bone_lengths
 def addon_denoise(denoiser, positions, missing, rest_lengths, fps, gate: bool = True) -> np.ndarray:
     """The model as the add-on runs it after detection: told the rate, the seen joints taking the
     share of its correction that the take's jitter asks for, rest bone lengths enforced."""
-    share = denoiser.jitter_share(positions, missing, rest_lengths, fps)[0] if gate else 1.0
-    return denoiser.denoise(positions, missing, rest_lengths, enforce_bone_lengths=True, fps=fps, share=share)
+    if gate:
+        return denoiser.gated_denoise(positions, missing, rest_lengths, enforce_bone_lengths=True, fps=fps)[0]
+    return denoiser.denoise(positions, missing, rest_lengths, enforce_bone_lengths=True, fps=fps)

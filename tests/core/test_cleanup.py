@@ -33,11 +33,8 @@ def noisy_take(cmu_dir):
 class IdentityModel:
     """A stand-in that returns its input: the cleanup must then change nothing."""
 
-    def denoise(self, positions, missing, rest_lengths, enforce_bone_lengths=True, fps=None, share=1.0):
-        return np.array(positions, dtype=float)
-
-    def jitter_share(self, positions, missing, rest_lengths, fps):
-        return 1.0, 1.0
+    def gated_denoise(self, positions, missing, rest_lengths, enforce_bone_lengths=True, fps=None):
+        return np.array(positions, dtype=float), 1.0, 1.0
 
     def body_scale(self, rest_lengths):
         return 1.0
@@ -95,10 +92,8 @@ DO_NO_HARM_TAKES = ["02_01.bvh", "02_05.bvh.gz", "05_06.bvh.gz", "02_10.bvh.gz"]
 def test_a_clean_take_keeps_its_motion_and_a_cleaned_take_is_not_cleaned_again(cmu_dir, fps):
     """Do no harm, on the test subjects' real takes at each rate: outside their capture glitches
     (found at 120 fps) and the few frames where it repairs a fault it found (a pop the capture left),
-    a clean take changes by at most 0.05 cm RMS; the cleaned result of a jittered one cleaned a second
-    time changes by at most 0.05 cm at 60 fps and up, and below 60 fps (where the target is not met:
-    docs/RESULTS.md, "Do no harm": a fast dance at 30 fps moves by half as much again) by less than
-    the first cleanup changed it."""
+    a clean take changes by at most 0.05 cm RMS, and the cleaned result of a jittered one cleaned a
+    second time changes by at most 0.05 cm."""
     from eld_blender.core.protocols import motion_at_rate
     from model_export.evaluate import glitches_at_rate
 
@@ -132,7 +127,7 @@ def test_a_clean_take_keeps_its_motion_and_a_cleaned_take_is_not_cleaned_again(c
         again = clean_take(motion.skeleton, once.rotations, once.translations, resolved, model, fps=motion.fps)
         second = rmse_cm(again.cleaned_positions[scored], once.cleaned_positions[scored])
         first = rmse_cm(once.cleaned_positions[scored], once.original_positions[scored])
-        assert second <= (0.05 if fps >= 60 else 0.75 * first), (name, second, first, again.summary["jitter_cm"])
+        assert second <= 0.05, (name, second, first, again.summary["jitter_cm"], again.summary["jitter_share"])
 
 
 @pytest.mark.parametrize("fps", [12.0, 250.0])

@@ -6,7 +6,7 @@ import pytest
 
 from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.corruption import add_jitter_cm
-from eld_blender.core.detect import jitter_cm, jitter_gate
+from eld_blender.core.detect import correction_gate, jitter_cm, jitter_gate
 from eld_blender.core.pipeline import PipelineSettings, window_inputs
 from eld_blender.core.rates import FrameRateError, check_fps, rate_channel, resample, sample_at
 
@@ -85,3 +85,26 @@ def test_the_jitter_estimate_ignores_missing_frames_and_cannot_guess_without_fra
     take[100:140, 5] = np.nan
     assert np.isfinite(jitter_cm(take)).all()
     assert jitter_gate(jitter_cm(take[:5]), 120.0) == 1.0  # too short to tell: the model decides
+
+
+@pytest.mark.parametrize("fps", [24, 30, 120])
+def test_the_correction_gate_takes_a_correction_of_jitter_and_not_one_of_motion(takes, fps):
+    """On takes that did not choose the thresholds: the model's correction of a take with 0.5 cm of
+    jitter is mostly jitter (taken whole); its correction of its own result reshapes motion (not taken)."""
+    from eld_blender.core.normalize import bone_lengths
+    from eld_blender.inference import load_model
+
+    model, rng = load_model("eld"), np.random.default_rng(2)
+    for name in ("02_01.bvh", "05_03.bvh", "02_05.bvh.gz"):
+        take = resample(takes[name], 120.0, fps)[: 20 * fps]
+        rest, none = bone_lengths(take[:1])[0], np.zeros(take.shape[:2], bool)
+        noisy = add_jitter_cm(take, 0.5, rng)
+        once = model.denoise(noisy, none, rest, fps=fps)
+        assert correction_gate(jitter_cm(noisy - once)) == 1.0, name
+        assert correction_gate(jitter_cm(once - model.denoise(once, none, rest, fps=fps))) == 0.0, name
+        assert model.gated_denoise(once, none, rest, fps=fps)[1] == 0.0, name
+
+
+def test_the_correction_gate_opens_where_it_cannot_tell():
+    assert correction_gate(np.full(22, np.nan)) == 1.0
+    assert correction_gate(np.full(22, 0.1)) == 0.0 and correction_gate(np.full(22, 1.0)) == 1.0
