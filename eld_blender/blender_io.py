@@ -429,10 +429,17 @@ def _tolerance(frame) -> npt.NDArray | float:
     return 1e-3 + 2.5e-7 * np.abs(frame)
 
 
+def _on_every_frame(times: npt.NDArray, frames: npt.NDArray) -> bool:
+    """One key on each of the take's frames and no other (dense mocap, the common case: checked first)."""
+    return len(times) == len(frames) >= 2 and bool(np.all(np.abs(times - frames) <= _tolerance(frames)))
+
+
 def _is_dense(channel: _Channel, frames: npt.NDArray, step: float) -> bool:
     """Keys on the take's frames (whole frames, or every ``step`` frames), at most few of them missing."""
     first, last = frames[0], frames[-1]
     for keys in channel.keys.values():
+        if _on_every_frame(keys[:, 0], frames):
+            continue
         inside = keys[(keys[:, 0] >= first - _tolerance(first)) & (keys[:, 0] <= last + _tolerance(last)), 0]
         at = (inside - first) / step
         if len(inside) < 2 or np.any(np.abs(at - np.round(at)) * step > _tolerance(inside)):  # dense mocap sits on them
@@ -493,6 +500,8 @@ def _keyed_frames(channel: _Channel | None, frames: npt.NDArray, step: float = 1
 
 def _has_key(times: npt.NDArray, frames: npt.NDArray, step: float) -> npt.NDArray[np.bool_]:
     """(frames,) True where a key sits on the frame, or the frame lies outside the keys' span."""
+    if _on_every_frame(times, frames):
+        return np.ones(len(frames), dtype=bool)
     has = (frames < times[0] - _tolerance(times[0])) | (frames > times[-1] + _tolerance(times[-1]))
     at = np.round((times - frames[0]) / step).astype(np.int64)
     on = (at >= 0) & (at < len(frames))
