@@ -1,5 +1,6 @@
 """Classical baselines, with scipy: zero-phase Butterworth, Savitzky-Golay, Gaussian smoothing,
-PCHIP and cubic-spline gap filling, and SVT low-rank matrix completion.
+PCHIP and cubic-spline gap filling, SVT low-rank matrix completion, and a kinematic fill of a lost
+knee (two bones of known length between the seen hip and ankle).
 
 Every method maps (frames, joints, 3) positions with NaN for missing joints to a full
 (frames, joints, 3) estimate. Smoothers fill gaps linearly first.
@@ -15,7 +16,7 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 
-from eld_blender.core.jointset import MODEL_PARENTS
+from eld_blender.core.jointset import MODEL_JOINTS, MODEL_PARENTS
 from eld_blender.core.pipeline import fill_missing
 
 
@@ -92,6 +93,58 @@ def svt_complete(positions: npt.NDArray, tau_fraction: float, iterations: int = 
     return (estimate + mean).reshape(positions.shape)
 
 
+#: (hip, knee, ankle, toe) of each leg
+LEGS = tuple(
+    tuple(MODEL_JOINTS.index(f"{side}{name}") for name in ("Thigh", "Shin", "Foot", "Foot_end")) for side in "lr"
+)
+
+
+def kinematic_fill(positions: npt.NDArray, rest_lengths: npt.NDArray, sigma_frames: float) -> npt.NDArray:
+    """The take smoothed (:func:`gaussian`), then a knee lost where its hip and ankle are seen put
+    where two bones of the rest lengths put it: on the circle the thigh and shin allow, turned about
+    the hip-ankle axis as it was in the nearest frames where it was seen (the swivel angle
+    interpolated across the gap), or, where it was never seen, bent the way the body faces (better
+    than the plane of hip, ankle and toe, which a running foot turns: docs/RESULTS.md). A leg
+    stretched beyond its length keeps the knee on the straight line."""
+    out = gaussian(positions, sigma_frames) if sigma_frames > 0 else linear_fill(positions)
+    known = _known(positions)
+    frames = np.arange(len(positions))
+    facing = _facing(out)
+    for hip, knee, ankle, _toe in LEGS:
+        lost = ~known[:, knee] & known[:, hip] & known[:, ankle]
+        thigh, shin = float(rest_lengths[knee]), float(rest_lengths[ankle])
+        if not lost.any() or not (thigh > 0 and shin > 0):
+            continue
+        axis = out[:, ankle] - out[:, hip]
+        reach = np.linalg.norm(axis, axis=-1)
+        u = axis / np.maximum(reach, 1e-9)[:, None]
+        forward = facing - np.sum(facing * u, axis=-1, keepdims=True) * u
+        forward /= np.maximum(np.linalg.norm(forward, axis=-1), 1e-9)[:, None]
+        side = np.cross(u, forward)
+        swivel = np.zeros(len(positions))
+        seen = known[:, knee]
+        if seen.any():  # the knee's angle about the hip-ankle axis where it is seen, carried across gaps
+            offset = out[:, knee] - out[:, hip]
+            angle = np.unwrap(np.arctan2(np.sum(offset * side, -1), np.sum(offset * forward, -1))[seen])
+            swivel = np.interp(frames, frames[seen], angle)
+        along = np.clip((thigh**2 - shin**2 + reach**2) / (2.0 * np.maximum(reach, 1e-9)), -thigh, thigh)
+        radius = np.sqrt(np.maximum(thigh**2 - along**2, 0.0))
+        bend = np.cos(swivel)[:, None] * forward + np.sin(swivel)[:, None] * side
+        placed = out[:, hip] + along[:, None] * u + radius[:, None] * bend
+        out[lost, knee] = placed[lost]
+    return out
+
+
+def _facing(positions: npt.NDArray) -> npt.NDArray:
+    """(frames, 3) the way the body faces: level, across the hips, on the side the toes point to."""
+    across = positions[:, LEGS[1][0]] - positions[:, LEGS[0][0]]  # left hip to right hip
+    facing = np.cross(across, [0.0, 1.0, 0.0])  # Y up
+    toes = sum(positions[:, toe] - positions[:, ankle] for _h, _k, ankle, toe in LEGS)
+    if np.nansum(facing * toes) < 0:
+        facing = -facing
+    return facing
+
+
 #: name -> (function, {parameter: grid}) searched once on the validation subjects
 METHODS: dict[str, tuple[Callable, dict[str, list]]] = {
     "butterworth": (butterworth, {"cutoff_hz": [0.5, 0.75, 1, 1.5, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20]}),
@@ -100,4 +153,23 @@ METHODS: dict[str, tuple[Callable, dict[str, list]]] = {
     "pchip": (pchip_fill, {}),
     "spline": (spline_fill, {}),
     "svt": (svt_complete, {"tau_fraction": [0.001, 0.0025, 0.005, 0.01, 0.02, 0.04, 0.08, 0.16, 0.32]}),
+    "kinematic": (kinematic_fill, {"sigma_frames": [0, 0.5, 1, 1.5, 2, 3, 4, 6, 8, 12]}),
 }
+#: Methods told the take's rest bone lengths (as the add-on is), and those scored only where what they
+#: are for happens: the kinematic fill on the gap protocols (elsewhere it is the Gaussian smoother).
+TAKES_REST_LENGTHS = {"kinematic"}
+PROTOCOL_KINDS = {"kinematic": {"gap"}}
+
+
+def methods_for(kind: str) -> list[str]:
+    """The baselines run on a protocol of this kind ("snr", "gap", "jitter_cm", ...)."""
+    return [name for name in METHODS if kind in PROTOCOL_KINDS.get(name, {kind})]
+
+
+def run_baseline(name: str, positions: npt.NDArray, params: dict, fps: float, rest_lengths: npt.NDArray) -> npt.NDArray:
+    """One baseline with its tuned ``params``, told the rate or the rest bone lengths where it uses them."""
+    function, _ = METHODS[name]
+    extra = (
+        {"fps": fps} if name == "butterworth" else {"rest_lengths": rest_lengths} if name in TAKES_REST_LENGTHS else {}
+    )
+    return function(positions, **params, **extra)

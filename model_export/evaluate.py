@@ -3,6 +3,7 @@
     python -m model_export.evaluate --data ../shared/data/cmu --out out/eval [--model PATH ...] [--quick]
     python -m model_export.evaluate --fps 25,50     # other rates (tuned first: --tune --fps 25,50)
     python -m model_export.evaluate --tune          # re-tune the baselines on the validation subjects
+    python -m model_export.evaluate --tune --methods kinematic   # only these, the others kept
 
 Every protocol runs at each rate of ``--fps`` (24, 30, 60 and 120 by default; see RATES), and at each
 the add-on's path is also run on the clean takes (do no harm) and on its own cleaned output.
@@ -135,16 +136,13 @@ def glitches_at_rate(truth: np.ndarray, fps: float) -> np.ndarray:
     return glitches[np.floor(t).astype(int)] | glitches[np.minimum(np.ceil(t).astype(int), len(truth) - 1)]
 
 
-def run_methods(noisy, missing, fps, rest_lengths, params, models):
-    """method name -> estimate (frames, joints, 3). A model marked as the add-on's own runs as the
-    add-on runs it: detected spikes go in as missing, rest bone lengths are enforced after."""
+def run_methods(noisy, missing, fps, rest_lengths, params, models, kind: str):
+    """method name -> estimate (frames, joints, 3), for a protocol of ``kind``. A model marked as the
+    add-on's own runs as the add-on runs it: detected spikes go in as missing, rest bone lengths are
+    enforced after."""
     out = {"noisy": baselines.linear_fill(noisy)}
-    for name, (function, _) in baselines.METHODS.items():
-        out[name] = (
-            function(noisy, **params.get(name, {}))
-            if name != "butterworth"
-            else function(noisy, fps=fps, **params.get(name, {}))
-        )
+    for name in baselines.methods_for(kind):
+        out[name] = baselines.run_baseline(name, noisy, params.get(name, {}), fps, rest_lengths)
     for label, (denoiser, addon) in models.items():
         if addon:
             given = addon_missing(noisy, missing, denoiser, rest_lengths)
@@ -243,7 +241,7 @@ def evaluate_rate(
         for name, _subject, motion_type, truth, _f in takes:
             noisy, missing = protocol_corruption(truth, protocol, take_seed(name, protocol))
             rest = bone_lengths(truth[:1])[0]
-            estimates = run_methods(noisy, missing, fps, rest, params.get(protocol.name, {}), models)
+            estimates = run_methods(noisy, missing, fps, rest, params.get(protocol.name, {}), models, protocol.kind)
             for method, estimate in estimates.items():
                 for group in (motion_type, "all"):
                     cells.setdefault((protocol.name, group, method), Cell()).add(
@@ -294,10 +292,10 @@ def evaluate_rigged(paths, fps: float, params: dict, denoiser, glitches: dict) -
             translations, rotations = local_transforms(case.noisy)
             noisy = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
             estimates = {"noisy": noisy, "eld": clean_rigged(case, denoiser)}
-            for name, (function, _) in baselines.METHODS.items():
+            for name in baselines.methods_for(protocol.kind):
                 if name in params.get(protocol.name, {}):
-                    kwargs = dict(params[protocol.name][name], **({"fps": fps} if name == "butterworth" else {}))
-                    estimates[name] = function(noisy, **kwargs)
+                    rest = bone_lengths(case.truth[:1])[0]
+                    estimates[name] = baselines.run_baseline(name, noisy, params[protocol.name][name], fps, rest)
             for method, estimate in estimates.items():
                 for group in (motion_type, "all"):
                     cells.setdefault((f"rigged_{protocol.name}", group, method), Cell()).add(
@@ -443,19 +441,26 @@ def tune(args) -> dict:
     result = {key: value for key, value in saved.items() if key not in {p.name for p in PROTOCOLS}}  # per rate
     for fps in [float(v) for v in args.fps.split(",")]:
         at_rate = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in takes]
-        result[rate_key(fps)] = tune_rate(at_rate, fps, {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes})
+        glitches = {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes}
+        only = set(args.methods.split(",")) if args.methods else None
+        result[rate_key(fps)] = tune_rate(at_rate, fps, glitches, only, saved.get(rate_key(fps), {}))
         BASELINES_FILE.write_text(json.dumps(result, indent=1) + "\n")
     return result
 
 
-def tune_rate(takes, fps: float, glitches: dict) -> dict:
-    result = {}
+def tune_rate(takes, fps: float, glitches: dict, only: set[str] | None = None, saved: dict | None = None) -> dict:
+    """Per protocol, each baseline's best grid value at ``fps``; with ``only``, just those baselines
+    are searched and the others keep their ``saved`` choice."""
+    result, saved = {}, saved or {}
     scored = {name: ~unscored for name, unscored in glitches.items()}
     for protocol in PROTOCOLS:
         result[protocol.name] = {}
         corrupted = [(protocol_corruption(t[3], protocol, take_seed(t[0], protocol)), t) for t in takes]
-        for name, (function, grid) in baselines.METHODS.items():
-            if not grid:
+        for name in baselines.methods_for(protocol.kind):
+            grid = baselines.METHODS[name][1]
+            if not grid or (only and name not in only):
+                if only and name not in only and name in saved.get(protocol.name, {}):
+                    result[protocol.name][name] = saved[protocol.name][name]
                 continue
             ((key, values),) = grid.items()
             if name == "butterworth":  # a low-pass cutoff must lie below the Nyquist rate
@@ -464,8 +469,7 @@ def tune_rate(takes, fps: float, glitches: dict) -> dict:
             for value in values:
                 sq = n = 0.0
                 for (noisy, _missing), (take, _s, _m, truth, _f) in corrupted:
-                    kwargs = {key: value, **({"fps": fps} if name == "butterworth" else {})}
-                    est = function(noisy, **kwargs)
+                    est = baselines.run_baseline(name, noisy, {key: value}, fps, bone_lengths(truth[:1])[0])
                     sq += float(np.sum((est - truth)[scored[take]] ** 2))
                     n += truth[scored[take]].size
                 scores.append(np.sqrt(sq / n))
@@ -482,6 +486,7 @@ def main(argv=None) -> int:
     parser.add_argument("--subjects", default=None, help="comma-separated subjects to evaluate (default: all)")
     parser.add_argument("--quick", action="store_true", help="one take per motion type, three protocols")
     parser.add_argument("--tune", action="store_true", help="re-tune the baselines on the validation subjects")
+    parser.add_argument("--methods", default=None, help="with --tune: only these baselines (the others keep theirs)")
     parser.add_argument(
         "--fps", default=",".join(rate_key(r) for r in RATES), help="comma-separated rates (default: %(default)s)"
     )

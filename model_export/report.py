@@ -53,7 +53,7 @@ PAPER_EPOCH_S = {
 }  # ELD, BRA, ERD
 #: the models the evaluation runs by default, by name (bra, eld_paper, eld)
 MODEL_PATHS = {Path(p).stem: Path(p) for p in DEFAULT_MODELS}
-CLASSICAL = ("butterworth", "savgol", "gaussian", "pchip", "spline", "svt")
+CLASSICAL = ("butterworth", "savgol", "gaussian", "pchip", "spline", "svt", "kinematic")
 LEARNED = ("bra", "eld_paper", "eld")
 
 
