@@ -196,7 +196,7 @@ def _jitter_words(summary: dict) -> str:
     if jitter is None:
         return ""
     if share <= 0.0:
-        return f"jitter {jitter:.2f} cm, too little to remove, motion kept; "
+        return f"jitter {jitter:.2f} cm, nothing the model would remove, motion kept; "
     return f"jitter {jitter:.2f} cm{f', {share:.0%} of the correction taken' if share < 1.0 else ''}; "
 
 

@@ -439,10 +439,16 @@ def tune(args) -> dict:
     print(f"tuning on {len(takes)} validation takes of subjects {SPLIT['val']}", flush=True)
     saved = json.loads(BASELINES_FILE.read_text()) if BASELINES_FILE.exists() else {}
     result = {key: value for key, value in saved.items() if key not in {p.name for p in PROTOCOLS}}  # per rate
+    only = set(args.methods.split(",")) if args.methods else None
+    if only and only - set(baselines.METHODS):
+        raise SystemExit(f"--methods: no baseline {', '.join(sorted(only - set(baselines.METHODS)))}")
     for fps in [float(v) for v in args.fps.split(",")]:
         at_rate = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in takes]
         glitches = {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes}
-        only = set(args.methods.split(",")) if args.methods else None
+        if only and rate_key(fps) not in saved:
+            raise SystemExit(
+                f"--methods keeps the other baselines' choices, and none are saved at {fps:g} fps: tune all"
+            )
         result[rate_key(fps)] = tune_rate(at_rate, fps, glitches, only, saved.get(rate_key(fps), {}))
         BASELINES_FILE.write_text(json.dumps(result, indent=1) + "\n")
     return result
@@ -491,6 +497,8 @@ def main(argv=None) -> int:
         "--fps", default=",".join(rate_key(r) for r in RATES), help="comma-separated rates (default: %(default)s)"
     )
     args = parser.parse_args(argv)
+    if args.methods and not args.tune:
+        parser.error("--methods goes with --tune")
     if args.tune:
         tune(args)
         return 0

@@ -278,7 +278,7 @@ class ELD(nn.Module):
 
         cfg = self.cfg
         model = copy.deepcopy(self).eval()
-        if model.bank is None:
+        if model.bank is None or model.folded_mix:  # nothing to fold, or folded already
             return model
         last = model.decoder[-1]
         with torch.no_grad():

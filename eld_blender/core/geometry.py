@@ -129,7 +129,7 @@ def solve_pose(
     that aims them, which keeps the original twist. The translation of the hips' bone (below a root
     bone above the hips too) puts it on its target (frames where that target is NaN keep the
     original translation). Joints not mapped keep their original local transforms; the pose
-    returned is NaN for the bones below no mapped one (they place no model joint).
+    returned is NaN for the bones with no mapped bone at or below them (they place no model joint).
 
     One loop over the bones in hierarchy order, kept whole: each bone's solve needs its parent's.
     """

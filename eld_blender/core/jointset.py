@@ -105,7 +105,7 @@ class ResolvedJointMap:
 
     def bones_used(self, parents: npt.NDArray) -> npt.NDArray[np.bool_]:
         """(bones,) the mapped bones and every bone above them: all that places the model joints
-        (a rig's fingers, face and twist bones are not among them)."""
+        (a rig's fingers and face bones are not among them)."""
         used = np.zeros(len(parents), dtype=bool)
         for bone in self.bone_index[self.mapped]:
             b = int(bone)

@@ -127,7 +127,7 @@ def forward_kinematics(
     rotations: npt.NDArray,  # (frames, joints, 3, 3) local rotations
     translations: npt.NDArray | None = None,  # (frames, joints, 3) local translations
     root_matrix: npt.NDArray | None = None,  # (4, 4) object/world transform applied on top
-    joints: npt.NDArray[np.bool_] | None = None,  # (joints,) only these (with all above them); the rest NaN
+    joints: npt.NDArray[np.bool_] | None = None,  # (joints,) only these, each with its parent among them; the rest NaN
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """World joint positions (frames, joints, 3) and world frame rotations (frames, joints, 3, 3).
 

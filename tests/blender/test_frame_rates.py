@@ -48,8 +48,7 @@ def test_a_jittered_take_at_a_low_rate_is_cleaned_at_its_rate(blender, cmu_dir, 
 
 @pytest.mark.parametrize("fps", [24, 30, 120])
 def test_a_clean_take_is_left_as_it_was_and_a_cleaned_one_is_not_cleaned_again(blender, cmu_dir, tmp_path, fps):
-    """Do no harm: a clean capture changes by at most 0.05 cm RMS; cleaning a cleaned take changes it
-    by at most 0.05 cm at 60 fps and up, 0.1 cm below (measured at 30 fps: 0.075; docs/RESULTS.md)."""
+    """Do no harm: a clean capture changes by at most 0.05 cm RMS, and so does cleaning a cleaned take."""
     clean = motion_at_rate(read_bvh(cmu_dir / TAKE).frames(CMU_LEAD_IN_FRAMES), fps)
     obj = import_motion(clean, tmp_path, "clean")
     frames = np.arange(1, clean.n_frames + 1)
@@ -57,7 +56,7 @@ def test_a_clean_take_is_left_as_it_was_and_a_cleaned_one_is_not_cleaned_again(b
     assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
     change = rmse_cm(model_positions_in_blender(obj, frames), before)
     assert change <= 0.05 and _summary(obj)["jitter_share"] == 0.0, change
-    assert "too little to remove" in addon_summary_line(obj)
+    assert "nothing the model would remove" in addon_summary_line(obj)
 
     case = rigged_case(cmu_dir / TAKE, JITTER, fps=fps)
     noisy = import_motion(case.noisy, tmp_path, "noisy")
@@ -66,7 +65,7 @@ def test_a_clean_take_is_left_as_it_was_and_a_cleaned_one_is_not_cleaned_again(b
     assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
     again = rmse_cm(model_positions_in_blender(noisy, frames), once)
     print(f"{fps} fps: clean take changed {change:.4f} cm, cleaned take again {again:.4f} cm")
-    assert again <= (0.05 if fps >= 60 else 0.1)
+    assert again <= 0.05
 
 
 def addon_summary_line(obj) -> str:
