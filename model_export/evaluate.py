@@ -294,8 +294,9 @@ def evaluate_rigged(paths, fps: float, params: dict, denoiser, glitches: dict) -
             estimates = {"noisy": noisy, "eld": clean_rigged(case, denoiser)}
             for name in baselines.methods_for(protocol.kind):
                 if name in params.get(protocol.name, {}):
-                    rest = bone_lengths(case.truth[:1])[0]
-                    estimates[name] = baselines.run_baseline(name, noisy, params[protocol.name][name], fps, rest)
+                    estimates[name] = baselines.run_baseline(
+                        name, noisy, params[protocol.name][name], fps, case.rest_lengths
+                    )
             for method, estimate in estimates.items():
                 for group in (motion_type, "all"):
                     cells.setdefault((f"rigged_{protocol.name}", group, method), Cell()).add(
@@ -443,12 +444,12 @@ def tune(args) -> dict:
     if only and only - set(baselines.METHODS):
         raise SystemExit(f"--methods: no baseline {', '.join(sorted(only - set(baselines.METHODS)))}")
     for fps in [float(v) for v in args.fps.split(",")]:
-        at_rate = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in takes]
-        glitches = {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes}
         if only and rate_key(fps) not in saved:
             raise SystemExit(
                 f"--methods keeps the other baselines' choices, and none are saved at {fps:g} fps: tune all"
             )
+        at_rate = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in takes]
+        glitches = {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes}
         result[rate_key(fps)] = tune_rate(at_rate, fps, glitches, only, saved.get(rate_key(fps), {}))
         BASELINES_FILE.write_text(json.dumps(result, indent=1) + "\n")
     return result
@@ -462,11 +463,14 @@ def tune_rate(takes, fps: float, glitches: dict, only: set[str] | None = None, s
     for protocol in PROTOCOLS:
         result[protocol.name] = {}
         corrupted = [(protocol_corruption(t[3], protocol, take_seed(t[0], protocol)), t) for t in takes]
+        rests = {t[0]: bone_lengths(t[3][:1])[0] for t in takes}
         for name in baselines.methods_for(protocol.kind):
             grid = baselines.METHODS[name][1]
-            if not grid or (only and name not in only):
-                if only and name not in only and name in saved.get(protocol.name, {}):
+            if only and name not in only:  # kept as saved
+                if name in saved.get(protocol.name, {}):
                     result[protocol.name][name] = saved[protocol.name][name]
+                continue
+            if not grid:
                 continue
             ((key, values),) = grid.items()
             if name == "butterworth":  # a low-pass cutoff must lie below the Nyquist rate
@@ -475,7 +479,7 @@ def tune_rate(takes, fps: float, glitches: dict, only: set[str] | None = None, s
             for value in values:
                 sq = n = 0.0
                 for (noisy, _missing), (take, _s, _m, truth, _f) in corrupted:
-                    est = baselines.run_baseline(name, noisy, {key: value}, fps, bone_lengths(truth[:1])[0])
+                    est = baselines.run_baseline(name, noisy, {key: value}, fps, rests[take])
                     sq += float(np.sum((est - truth)[scored[take]] ** 2))
                     n += truth[scored[take]].size
                 scores.append(np.sqrt(sq / n))

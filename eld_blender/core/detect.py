@@ -99,23 +99,24 @@ def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDA
 def jitter_gate(jitter_per_joint_cm: npt.NDArray, fps: float) -> float:
     """The share of the model's correction a take gets, 0 to 1, from its estimated jitter: 0 for a
     take with nothing to remove, 1 for a noisy one (1 where the jitter cannot be estimated)."""
-    seen = np.asarray(jitter_per_joint_cm, dtype=np.float64)
-    seen = seen[np.isfinite(seen)]
-    if not len(seen):
-        return 1.0
-    low = JITTER_GATE_CM * max(1.0, (30.0 / fps) ** 3)
-    return float(np.clip((np.median(seen) - low) / JITTER_GATE_WIDTH_CM, 0.0, 1.0))
+    return _gate(jitter_per_joint_cm, JITTER_GATE_CM * max(1.0, (30.0 / fps) ** 3), JITTER_GATE_WIDTH_CM)
 
 
 def correction_gate(correction_jitter_per_joint_cm: npt.NDArray) -> float:
     """The share of the model's correction a take gets, 0 to 1, from the jitter in that correction
     (:func:`jitter_cm` of the take minus the model's result): 0 where the correction holds no
     jitter to remove (1 where it cannot be estimated)."""
-    seen = np.asarray(correction_jitter_per_joint_cm, dtype=np.float64)
+    return _gate(correction_jitter_per_joint_cm, CORRECTION_GATE_CM, CORRECTION_GATE_WIDTH_CM)
+
+
+def _gate(per_joint_cm: npt.NDArray, low: float, width: float) -> float:
+    """0 below ``low`` (the median of the finite values), 1 from ``low + width``, linear between; 1
+    where nothing is finite."""
+    seen = np.asarray(per_joint_cm, dtype=np.float64)
     seen = seen[np.isfinite(seen)]
     if not len(seen):
         return 1.0
-    return float(np.clip((np.median(seen) - CORRECTION_GATE_CM) / CORRECTION_GATE_WIDTH_CM, 0.0, 1.0))
+    return float(np.clip((np.median(seen) - low) / width, 0.0, 1.0))
 
 
 def bone_length_violations(

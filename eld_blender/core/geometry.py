@@ -139,9 +139,8 @@ def solve_pose(
         inverse = np.linalg.inv(np.asarray(root_matrix, dtype=np.float64))
         targets = targets @ inverse[:3, :3].T + inverse[:3, 3]
 
-    orig_pos, orig_rot = original_pose or forward_kinematics(
-        skeleton, rotations, translations, joints=joint_map.bones_used(skeleton.parents)
-    )
+    used = joint_map.bones_used(skeleton.parents)
+    orig_pos, orig_rot = original_pose or forward_kinematics(skeleton, rotations, translations, joints=used)
     orig_tails = tail_positions(skeleton, orig_pos, orig_rot)
 
     head_target_of, tail_target_of = _targets_by_bone(joint_map)
@@ -158,7 +157,6 @@ def solve_pose(
     world_rot = np.empty((n_joints, n_frames, 3, 3))
     world_pos = np.empty((n_joints, n_frames, 3))
     hips = int(joint_map.bone_index[ROOT_JOINT]) if not joint_map.use_tail[ROOT_JOINT] else -1
-    used = joint_map.bones_used(skeleton.parents)
     world_rot[~used], world_pos[~used] = np.nan, np.nan
     for j in np.flatnonzero(used):  # the others keep their local transforms and place no model joint
         p = skeleton.parents[j]
