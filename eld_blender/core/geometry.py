@@ -17,6 +17,7 @@ from .jointset import MODEL_PARENTS, ROOT_JOINT, ResolvedJointMap
 from .rotations import (
     euler_to_matrix,
     lengths,
+    matmul3,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_to_matrix,
@@ -176,7 +177,7 @@ def solve_pose(
         base_rot = times_fixed(parent_rot, skeleton.rest_rotations[j])
         local_offset = skeleton.offsets[j] + local_pos[j] @ skeleton.rest_rotations[j].T
         world_pos[j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local_offset)
-        start = np.matmul(base_rot, local_rot[j], out=world_rot[j])
+        start = matmul3(base_rot, local_rot[j], out=world_rot[j])
         if j not in head_target_of and j not in tail_target_of:
             continue  # an unmapped bone (a root above the hips too) keeps its original local rotation
         if free_joints is not None and j not in free_joints:
@@ -187,10 +188,10 @@ def solve_pose(
         )
         if not own:
             continue
-        current = np.transpose(start @ np.stack(own, axis=-1), (2, 0, 1))  # (targets, frames, 3)
+        current = np.transpose(matmul3(start, np.stack(own, axis=-1)), (2, 0, 1))  # (targets, frames, 3)
         wanted = np.stack(goal) - world_pos[j][None]
-        world_rot[j] = _aim(current, wanted) @ start
-        new_rot[j] = np.swapaxes(base_rot, -1, -2) @ world_rot[j]
+        world_rot[j] = matmul3(_aim(current, wanted), start)
+        matmul3(np.swapaxes(base_rot, -1, -2), world_rot[j], out=new_rot[j])
     new_rot, local_pos = np.swapaxes(new_rot, 0, 1), np.swapaxes(local_pos, 0, 1)
     if return_pose:
         return new_rot, local_pos, np.swapaxes(world_pos, 0, 1), np.swapaxes(world_rot, 0, 1)
@@ -240,13 +241,13 @@ def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
     swing = rotation_between(have.sum(axis=0), want.sum(axis=0))  # identity where nothing is valid
     if current.shape[0] == 1:
         return swing
-    covariance = np.transpose(have, (1, 2, 0)) @ np.transpose(want, (1, 0, 2))  # (frames, 3, 3)
+    covariance = matmul3(np.transpose(have, (1, 2, 0)), np.transpose(want, (1, 0, 2)))  # (frames, 3, 3)
     u, singular, vt = np.linalg.svd(covariance)
     v = np.swapaxes(vt, -1, -2)
-    flip = np.sign(np.linalg.det(v @ np.swapaxes(u, -1, -2)))
+    flip = np.sign(np.linalg.det(matmul3(v, np.swapaxes(u, -1, -2))))
     correction = np.ones((len(flip), 3))
     correction[:, 2] = np.where(flip == 0, 1.0, flip)
-    best = (v * correction[:, None, :]) @ np.swapaxes(u, -1, -2)
+    best = matmul3(v * correction[:, None, :], np.swapaxes(u, -1, -2))
     spread = singular[:, 1] > WELL_POSED * np.maximum(singular[:, 0], 1e-12)
     return np.where(spread[:, None, None], best, swing)
 

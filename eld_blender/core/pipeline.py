@@ -30,7 +30,7 @@ import numpy.typing as npt
 from .blocks import frame_blocks, map_blocks
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from .normalize import DEFAULT_COORDINATE_SCALE_CM, ModelSpace
-from .rates import rate_channel, sample_at
+from .rates import rate_channel, upsample_by
 from .windowing import blend_windows, split_windows
 
 LEFT_HIP = MODEL_JOINTS.index("lThigh")
@@ -107,7 +107,22 @@ def heading_yaw(joint_positions: npt.NDArray) -> float:
     seen = np.all(np.isfinite(across_frames), axis=-1)
     if not seen.any():
         return 0.0
-    across = across_frames[seen].mean(axis=0)
+    return _yaw_of(across_frames[seen].mean(axis=0))
+
+
+def heading_yaws(windows: npt.NDArray) -> npt.NDArray[np.float64]:
+    """(windows,) :func:`heading_yaw` of each (windows, frames, joints, 3) window, at once where
+    every frame sees both hips (the usual case)."""
+    across_frames = windows[:, :, LEFT_HIP] - windows[:, :, RIGHT_HIP]  # (windows, frames, 3)
+    whole = np.all(np.isfinite(across_frames), axis=(1, 2))
+    yaws = np.array([_yaw_of(across) for across in across_frames[whole].mean(axis=1)])
+    out = np.empty(len(windows))
+    out[whole] = yaws if len(yaws) else 0.0
+    out[~whole] = [heading_yaw(w) for w in windows[~whole]]  # loops over windows with missing hips
+    return out
+
+
+def _yaw_of(across: npt.NDArray) -> float:
     # facing = across x up (left hip minus right hip points to the subject's left; Y is up)
     facing_x, facing_z = -across[2], across[0]
     if not np.isfinite(facing_x + facing_z) or np.hypot(facing_x, facing_z) < 1e-9:
@@ -153,7 +168,7 @@ def window_inputs(
     if settings.root_track:
         windows[:, :, ROOT_JOINT] = (root_windows - centres[:, None]) / scale_cm
     if settings.heading:
-        yaws = np.array([heading_yaw(w) for w in windows])  # loops over windows; missing hips do not count
+        yaws = heading_yaws(windows)  # missing hips do not count
         turns = yaw_matrix(yaws)
         windows = (windows.reshape(len(windows), -1, 3) @ np.swapaxes(turns, -1, -2)).reshape(windows.shape)
     else:
@@ -245,6 +260,6 @@ def upsample(
     t = np.arange((len(filled) - 1) * factor + 1) / factor
     below = np.floor(t).astype(int)
     lost = missing[below] | missing[np.minimum(np.ceil(t).astype(int), len(missing) - 1)]
-    up = sample_at(filled, t)
+    up = upsample_by(filled, factor)
     up[lost] = np.nan
     return up, lost

@@ -196,6 +196,23 @@ def times_fixed(batch: FloatArray, matrix: FloatArray) -> FloatArray:
     return (batch.reshape(-1, 3) @ np.asarray(matrix, dtype=np.float64)).reshape(batch.shape)
 
 
+def matmul3(a: FloatArray, b: FloatArray, out: FloatArray | None = None) -> FloatArray:
+    """``a @ b`` for stacks of small matrices, (..., m, n) @ (..., n, k), as n broadcast products.
+
+    numpy's stacked matmul calls BLAS once per 3x3 product, and from threads working side by side
+    (the cleanup's frame blocks) those calls queue on one lock: several times slower than one thread.
+    Elementwise products run in parallel. ``out`` must not overlap ``a`` or ``b``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    shape = np.broadcast_shapes(a.shape[:-2], b.shape[:-2]) + (a.shape[-2], b.shape[-1])
+    out = np.empty(shape) if out is None else out
+    term = np.empty(shape)
+    np.multiply(a[..., :, 0, None], b[..., None, 0, :], out=out)
+    for i in range(1, a.shape[-1]):
+        np.multiply(a[..., :, i, None], b[..., None, i, :], out=term)
+        out += term
+    return out
+
+
 def rotation_between(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatArray:
     """Smallest rotation taking each direction in ``from_vectors`` onto ``to_vectors``. (..., 3) -> (..., 3, 3).
 

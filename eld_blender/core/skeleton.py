@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .rotations import euler_to_matrix, times_fixed
+from .rotations import euler_to_matrix, matmul3, times_fixed
 
 
 @dataclass(frozen=True)
@@ -158,7 +158,7 @@ def forward_kinematics(
         else:
             local = skeleton.offsets[j] + translations[:, j] @ skeleton.rest_rotations[j].T
         positions[j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local)
-        world_rot[j] = frame_rot @ local_rot[j]
+        matmul3(frame_rot, local_rot[j], out=world_rot[j])
     return np.swapaxes(positions, 0, 1), np.swapaxes(world_rot, 0, 1)
 
 

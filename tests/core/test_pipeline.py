@@ -7,10 +7,13 @@ from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.corruption import gap_mask
 from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS
 from eld_blender.core.pipeline import (
+    LEFT_HIP,
+    RIGHT_HIP,
     PipelineSettings,
     denoise_positions,
     fill_missing,
     heading_yaw,
+    heading_yaws,
     window_inputs,
     yaw_matrix,
 )
@@ -112,6 +115,15 @@ def test_heading_turn_faces_the_hips_forward(dance):
         window = dance[start : start + 120] - dance[start : start + 120, :1]
         turned = np.einsum("ab,tjb->tja", yaw_matrix(heading_yaw(window)), window)
         assert abs(heading_yaw(turned)) < 1e-9
+
+
+def test_heading_yaws_are_each_windows_heading_with_or_without_its_hips(dance):
+    windows = np.stack([dance[start : start + 120] for start in range(0, len(dance) - 120, 100)])
+    windows[1, 7:30, LEFT_HIP] = np.nan  # hips lost for a while: the seen frames decide
+    windows[2, :, RIGHT_HIP] = np.nan  # never seen: no turn
+    expected = np.array([heading_yaw(w) for w in windows])
+    np.testing.assert_array_equal(heading_yaws(windows), expected)
+    assert expected[2] == 0.0 and expected[1] != 0.0
 
 
 def test_fill_modes_and_mask_channels(dance):

@@ -8,7 +8,7 @@ from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.corruption import add_jitter_cm
 from eld_blender.core.detect import correction_gate, jitter_cm, jitter_gate
 from eld_blender.core.pipeline import PipelineSettings, window_inputs
-from eld_blender.core.rates import FrameRateError, check_fps, rate_channel, resample, sample_at
+from eld_blender.core.rates import FrameRateError, check_fps, rate_channel, resample, sample_at, upsample_by
 
 
 @pytest.mark.parametrize("fps", [23.976, 24, 25, 29.97, 30, 50, 59.94, 60, 100, 120, 240])
@@ -57,6 +57,17 @@ def test_resampling_between_frames_keeps_constant_acceleration_exactly():
     line = np.arange(10.0)[:, None] * np.array([1.0, -2.0, 0.5])
     t = np.array([0.0, 0.25, 3.5, 8.9, 9.0])
     np.testing.assert_allclose(sample_at(line, t), t[:, None] * [1.0, -2.0, 0.5], atol=1e-12)
+
+
+@pytest.mark.parametrize("factor", [2, 3, 4])
+def test_upsampling_by_a_whole_factor_is_the_same_numbers_as_sampling_between_frames(cmu_dir, factor):
+    """The pipeline's fast 2x for takes below 50 fps: exactly what sample_at gives, the take's own
+    frames every factor-th, on a real take and on the shortest ones."""
+    positions = take_model_positions(cmu_dir / "02_01.bvh")[0][::4]
+    for take in (positions, positions[:2], positions[:3]):
+        expected = sample_at(take, np.arange((len(take) - 1) * factor + 1) / factor)
+        np.testing.assert_array_equal(upsample_by(take, factor), expected)
+    np.testing.assert_array_equal(upsample_by(positions, factor)[::factor], positions)
 
 
 @pytest.fixture(scope="module")

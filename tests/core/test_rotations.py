@@ -7,6 +7,7 @@ from eld_blender.core.rotations import (
     EULER_ORDERS,
     axis_rotation,
     euler_to_matrix,
+    matmul3,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_to_matrix,
@@ -79,3 +80,18 @@ def test_rotation_between_aims_directions_including_opposite_ones():
     aimed = np.einsum("fij,fj->fi", r, a / np.linalg.norm(a, axis=1, keepdims=True))
     np.testing.assert_allclose(aimed, b / np.linalg.norm(b, axis=1, keepdims=True), atol=1e-9)
     np.testing.assert_allclose(r @ np.swapaxes(r, 1, 2), np.broadcast_to(np.eye(3), r.shape), atol=1e-9)
+
+
+def test_matmul3_is_the_stacked_product_for_every_shape_the_solver_uses():
+    """(frames, 3, 3) @ (frames, 3, 3), @ (frames, 3, k), (frames, 3, k) @ (frames, k, 3), broadcast
+    and into ``out``: numpy's product to float64 rounding."""
+    frames = 1000
+    a, b = RNG.normal(size=(frames, 3, 3)), RNG.normal(size=(frames, 3, 3))
+    np.testing.assert_allclose(matmul3(a, b), a @ b, rtol=0, atol=1e-12)
+    points = RNG.normal(size=(frames, 3, 4))
+    np.testing.assert_allclose(matmul3(a, points), a @ points, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(matmul3(np.swapaxes(points, 1, 2), b), np.swapaxes(points, 1, 2) @ b, atol=1e-12)
+    np.testing.assert_allclose(matmul3(a[0], b), a[0] @ b, rtol=0, atol=1e-12)
+    out = np.empty((frames, 3, 3))
+    assert matmul3(a, b.astype(np.float32), out=out) is out
+    np.testing.assert_allclose(out, a @ b.astype(np.float64).astype(np.float32), rtol=0, atol=1e-6)
