@@ -130,7 +130,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=10_000)
     parser.add_argument("--memory-frames", type=int, default=100_000, help="0 skips the memory run")
-    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument(
+        "--repeat", type=int, default=9, help="runs of each side; the fastest counts (this machine is noisy)"
+    )
     parser.add_argument("--fps", type=float, default=120.0, help="the take's rate: 120 divided by a whole number")
     args = parser.parse_args(argv)
 
