@@ -9,7 +9,9 @@ Blender does). The frames
 are chosen by refinement, as Ramer-Douglas-Peucker chooses a polyline's points, on the joints
 rather than on the curves: start from the first and last frame, play the take from the kept keys,
 and in every span between two kept keys where a model joint strays further than the tolerance, keep
-the frame where it strays furthest; until no joint strays. Each round is vectorised over frames.
+the frame where it strays furthest; until no joint strays. A frame plays from the two kept keys
+around it alone, so each round measures again only the spans that gained a key, vectorised over
+their frames a block at a time (a long take holds a block's poses, not the whole take's).
 """
 
 from __future__ import annotations
@@ -33,11 +35,14 @@ def slopes_of(values: npt.NDArray) -> npt.NDArray[np.float64]:
     return np.gradient(values, axis=0, edge_order=2)
 
 
-def played_from(values: npt.NDArray, slopes: npt.NDArray, kept: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+def played_from(
+    values: npt.NDArray, slopes: npt.NDArray, kept: npt.NDArray[np.int64], frames: npt.NDArray | None = None
+) -> npt.NDArray[np.float64]:
     """(frames, ...) ``values`` played from the frames ``kept`` alone (sorted, first and last
     included): the cubic Hermite curve through each two kept keys with their ``slopes``, which is the
-    Bezier curve Blender plays with the handles :func:`key_handles` gives."""
-    frames = np.arange(len(values))
+    Bezier curve Blender plays with the handles :func:`key_handles` gives; at ``frames`` only (indices),
+    or at every frame."""
+    frames = np.arange(len(values)) if frames is None else np.asarray(frames)
     segment = np.clip(np.searchsorted(kept, frames, side="right") - 1, 0, max(len(kept) - 2, 0))
     low, high = kept[segment], kept[np.minimum(segment + 1, len(kept) - 1)]
     span = np.maximum(high - low, 1).astype(np.float64)
@@ -61,22 +66,38 @@ def key_handles(
     return left, right
 
 
+#: Most frames played and measured at once: bounds what a long take holds per round.
+MEASURE_FRAMES = 4096
+
+
 def kept_frames(
     values: npt.NDArray,  # (frames, channels) what would be keyed on every frame
-    joints_of: Callable[[npt.NDArray], npt.NDArray],  # (frames, channels) -> (frames, joints, 3)
+    joints_of: Callable[
+        [npt.NDArray, npt.NDArray], npt.NDArray
+    ],  # (frame indices, their channels) -> (frames, joints, 3)
     tolerance: float,  # in the units of joints_of's positions
 ) -> tuple[npt.NDArray[np.bool_], float]:
-    """(frames,) the frames to key, and the largest joint error (same units) when only they are."""
+    """(frames,) the frames to key, and the largest joint error (same units) when only they are.
+
+    A frame plays from the two kept keys around it alone, so each round measures again only the
+    frames of the spans that gained a key (the first round, all), a block of frames at a time."""
     n = len(values)
     slopes = slopes_of(values)
     keep = np.zeros(n, dtype=bool)
     keep[[0, n - 1]] = True
-    target = joints_of(values)
     frames = np.arange(n)
+    blocks = [frames[start : start + MEASURE_FRAMES] for start in range(0, n, MEASURE_FRAMES)]
+    target = np.concatenate([joints_of(block, values[block]) for block in blocks])  # loops over blocks
+    error = np.empty(n)  # (frames,) the worst joint's distance, for the keys kept so far
+    changed = np.ones(n, dtype=bool)  # frames whose span gained a key since they were measured
     while True:
         kept = np.flatnonzero(keep)
-        offsets = np.linalg.norm(joints_of(played_from(values, slopes, kept)) - target, axis=-1)
-        error = np.nanmax(np.where(np.isfinite(offsets), offsets, 0.0), axis=1)  # (frames,) the worst joint
+        todo = np.flatnonzero(changed)
+        for start in range(0, len(todo), MEASURE_FRAMES):  # loops over blocks of frames
+            block = todo[start : start + MEASURE_FRAMES]
+            played = joints_of(block, played_from(values, slopes, kept, block))
+            offsets = np.linalg.norm(played - target[block], axis=-1)
+            error[block] = np.nanmax(np.where(np.isfinite(offsets), offsets, 0.0), axis=1)
         over = error > tolerance
         if not over.any():
             return keep, float(error.max())
@@ -84,7 +105,9 @@ def kept_frames(
         score = np.where(over, error, -1.0)
         order = np.lexsort((-score, segment))  # per span, the worst frame first
         worst = order[np.r_[True, segment[order][1:] != segment[order][:-1]]]
-        keep[worst[score[worst] > 0]] = True
+        worst = worst[score[worst] > 0]
+        keep[worst] = True
+        changed = np.isin(segment, segment[worst])
 
 
 def reduced_keys(
@@ -106,10 +129,9 @@ def reduced_keys(
     values = np.concatenate(columns, axis=1).astype(np.float64)
     starts = np.cumsum([0] + widths)
 
-    rot = np.array(rotations, dtype=np.float64)  # the written bones' columns are replaced on every call
-    trans = np.array(translations, dtype=np.float64)
-
-    def joints_of(played: npt.NDArray) -> npt.NDArray:
+    def joints_of(frames: npt.NDArray, played: npt.NDArray) -> npt.NDArray:
+        rot = np.array(rotations[frames], dtype=np.float64)  # the written bones' columns replaced
+        trans = np.array(translations[frames], dtype=np.float64)
         for i, k in enumerate(bones):
             rot[:, k] = mode_to_rotations(played[:, starts[i] : starts[i + 1]], rotation_modes[k])
         for i, k in enumerate(location_bones):

@@ -22,7 +22,7 @@ def test_the_take_played_from_kept_keys_passes_through_them_and_is_exact_for_smo
 
 
 def test_a_smooth_curve_keeps_its_ends_and_a_corner_keeps_keys_at_the_corner():
-    def along_x(v):
+    def along_x(frames, v):
         return np.stack([v, 0 * v, 0 * v], axis=-1)
 
     t = np.arange(60.0)
@@ -31,6 +31,54 @@ def test_a_smooth_curve_keeps_its_ends_and_a_corner_keeps_keys_at_the_corner():
     corner = np.abs(t - 20.0)[:, None]
     keep, error = kept_frames(corner, along_x, 0.01)
     assert error <= 0.01 and keep[19:22].any() and keep.sum() < 12
+
+
+def _kept_frames_measuring_every_frame(values, joints_of, tolerance):
+    """The refinement as first written: every round plays and measures the whole take."""
+    n = len(values)
+    slopes, keep, frames = slopes_of(values), np.zeros(n, dtype=bool), np.arange(n)
+    keep[[0, n - 1]] = True
+    target = joints_of(frames, values)
+    while True:
+        kept = np.flatnonzero(keep)
+        error = np.linalg.norm(joints_of(frames, played_from(values, slopes, kept)) - target, axis=-1).max(axis=1)
+        if not (error > tolerance).any():
+            return keep, float(error.max())
+        segment = np.searchsorted(kept, frames, side="right") - 1
+        score = np.where(error > tolerance, error, -1.0)
+        order = np.lexsort((-score, segment))
+        worst = order[np.r_[True, segment[order][1:] != segment[order][:-1]]]
+        keep[worst[score[worst] > 0]] = True
+
+
+def test_measuring_only_the_spans_that_gained_a_key_keeps_the_same_frames(cmu_dir, monkeypatch):
+    """On a real take, in blocks smaller than it: the frames kept and the error are those of
+    measuring every frame in every round."""
+    import eld_blender.core.keys as keys
+
+    skeleton, rotations, translations, resolved, in_mode = _take(cmu_dir, "02_05", 120.0, "QUATERNION")
+    values = np.concatenate([in_mode[k] for k in in_mode], axis=1)
+    bones = list(in_mode)
+    calls = []
+
+    def joints_of(frames, played):
+        from eld_blender.core.cleanup import model_joint_positions
+        from eld_blender.core.geometry import mode_to_rotations
+
+        calls.append(len(frames))
+        rot = np.array(rotations[frames])
+        for i, k in enumerate(bones):
+            rot[:, k] = mode_to_rotations(played[:, 4 * i : 4 * i + 4], "QUATERNION")
+        return model_joint_positions(skeleton, rot, translations[frames], resolved)
+
+    monkeypatch.setattr(keys, "MEASURE_FRAMES", 500)
+    keep, error = kept_frames(values, joints_of, 0.3)
+    blocks, calls[:] = list(calls), []
+    expected_keep, expected_error = _kept_frames_measuring_every_frame(values, joints_of, 0.3)
+    np.testing.assert_array_equal(keep, expected_keep)
+    assert error == expected_error
+    print(f"frames measured: {sum(blocks)} in blocks of at most {max(blocks)}, against {sum(calls)}")
+    assert max(blocks) <= 500 and sum(blocks) < 0.8 * sum(calls)
 
 
 def _take(cmu_dir, name: str, fps: float, mode: str):
