@@ -411,6 +411,8 @@ def _static_value(pbone, prop: str) -> npt.NDArray[np.float64]:
 
 def _fill_nan_rows(values: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
     """(frames, k) with NaN rows filled linearly in time from their neighbours; and which rows were."""
+    if np.isfinite(values.sum()):  # the usual case, at the cost of one sum: nothing to fill
+        return values, np.zeros(len(values), dtype=bool)
     bad = ~np.all(np.isfinite(values), axis=-1)
     if not bad.any():
         return values, bad
@@ -431,7 +433,12 @@ def _tolerance(frame) -> npt.NDArray | float:
 
 def _on_every_frame(times: npt.NDArray, frames: npt.NDArray) -> bool:
     """One key on each of the take's frames and no other (dense mocap, the common case: checked first)."""
-    return len(times) == len(frames) >= 2 and bool(np.all(np.abs(times - frames) <= _tolerance(frames)))
+    if not len(times) == len(frames) >= 2:
+        return False
+    off = np.abs(times - frames)
+    if off.max() <= _tolerance(np.abs(frames).min()):  # within the smallest frame's tolerance: all are
+        return True
+    return bool(np.all(off <= _tolerance(frames)))
 
 
 def _is_dense(channel: _Channel, frames: npt.NDArray, step: float) -> bool:

@@ -104,7 +104,7 @@ def _reduce_keys(take, result, resolved, in_mode, write_location, options: Denoi
     cm_per_unit = result.summary["cm_per_unit"]
     keep, error = reduced_keys(
         take.rig.skeleton, take.rig.rotation_modes, result.rotations, result.translations, in_mode, write_location,
-        resolved, take.root_matrix, options.key_tolerance_cm / cm_per_unit,
+        resolved, take.root_matrix, options.key_tolerance_cm / cm_per_unit, options.threads,
     )  # fmt: skip
     summary.update(keys_kept_share=float(keep.mean()), reduce_keys_error_cm=error * cm_per_unit)
     return keep

@@ -21,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
+from .blocks import frame_blocks, map_blocks
 from .cleanup import model_joint_positions
 from .geometry import mode_to_rotations
 from .jointset import ResolvedJointMap
@@ -70,12 +71,15 @@ def key_handles(
 MEASURE_FRAMES = 4096
 
 
+#: (frame indices, their channels) -> (frames, joints, 3): the joints a take plays to at those frames.
+JointsOf = Callable[[npt.NDArray, npt.NDArray], npt.NDArray]
+
+
 def kept_frames(
     values: npt.NDArray,  # (frames, channels) what would be keyed on every frame
-    joints_of: Callable[
-        [npt.NDArray, npt.NDArray], npt.NDArray
-    ],  # (frame indices, their channels) -> (frames, joints, 3)
+    joints_of: JointsOf,
     tolerance: float,  # in the units of joints_of's positions
+    threads: int = 1,  # blocks measured side by side (0: one per core)
 ) -> tuple[npt.NDArray[np.bool_], float]:
     """(frames,) the frames to key, and the largest joint error (same units) when only they are.
 
@@ -86,18 +90,21 @@ def kept_frames(
     keep = np.zeros(n, dtype=bool)
     keep[[0, n - 1]] = True
     frames = np.arange(n)
-    blocks = [frames[start : start + MEASURE_FRAMES] for start in range(0, n, MEASURE_FRAMES)]
-    target = np.concatenate([joints_of(block, values[block]) for block in blocks])  # loops over blocks
+    blocks = frame_blocks(n, threads, most=MEASURE_FRAMES)
+    target = np.concatenate(map_blocks(lambda block: joints_of(frames[block], values[block]), blocks, threads))
     error = np.empty(n)  # (frames,) the worst joint's distance, for the keys kept so far
     changed = np.ones(n, dtype=bool)  # frames whose span gained a key since they were measured
     while True:
         kept = np.flatnonzero(keep)
         todo = np.flatnonzero(changed)
-        for start in range(0, len(todo), MEASURE_FRAMES):  # loops over blocks of frames
-            block = todo[start : start + MEASURE_FRAMES]
+
+        def measure(part: slice, kept=kept, todo=todo) -> None:
+            block = todo[part]
             played = joints_of(block, played_from(values, slopes, kept, block))
             offsets = np.linalg.norm(played - target[block], axis=-1)
             error[block] = np.nanmax(np.where(np.isfinite(offsets), offsets, 0.0), axis=1)
+
+        map_blocks(measure, frame_blocks(len(todo), threads, most=MEASURE_FRAMES), threads)
         over = error > tolerance
         if not over.any():
             return keep, float(error.max())
@@ -120,6 +127,7 @@ def reduced_keys(
     joint_map: ResolvedJointMap,
     root_matrix: npt.NDArray | None,
     tolerance: float,  # world units
+    threads: int = 1,  # blocks of frames measured side by side (0: one per core)
 ) -> tuple[npt.NDArray[np.bool_], float]:
     """(frames,) the frames to key on every written curve, and the largest model-joint error (world
     units) of the take played from them."""
@@ -138,4 +146,4 @@ def reduced_keys(
             trans[:, k] = played[:, starts[-1] + 3 * i : starts[-1] + 3 * i + 3]
         return model_joint_positions(skeleton, rot, trans, joint_map, root_matrix)
 
-    return kept_frames(values, joints_of, tolerance)
+    return kept_frames(values, joints_of, tolerance, threads)

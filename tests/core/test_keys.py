@@ -52,8 +52,8 @@ def _kept_frames_measuring_every_frame(values, joints_of, tolerance):
 
 
 def test_measuring_only_the_spans_that_gained_a_key_keeps_the_same_frames(cmu_dir, monkeypatch):
-    """On a real take, in blocks smaller than it: the frames kept and the error are those of
-    measuring every frame in every round."""
+    """On a real take, in blocks smaller than it, on one thread or two: the frames kept and the
+    error are those of measuring every frame in every round."""
     import eld_blender.core.keys as keys
 
     skeleton, rotations, translations, resolved, in_mode = _take(cmu_dir, "02_05", 120.0, "QUATERNION")
@@ -79,6 +79,9 @@ def test_measuring_only_the_spans_that_gained_a_key_keeps_the_same_frames(cmu_di
     assert error == expected_error
     print(f"frames measured: {sum(blocks)} in blocks of at most {max(blocks)}, against {sum(calls)}")
     assert max(blocks) <= 500 and sum(blocks) < 0.8 * sum(calls)
+    side_by_side = kept_frames(values, joints_of, 0.3, threads=2)  # blocks measured on two threads
+    np.testing.assert_array_equal(side_by_side[0], expected_keep)
+    assert side_by_side[1] == expected_error
 
 
 def _take(cmu_dir, name: str, fps: float, mode: str):
