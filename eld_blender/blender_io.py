@@ -350,9 +350,13 @@ def _between_keys(fc, keys: npt.NDArray, frames: npt.NDArray):
     return left, right, interpolation
 
 
-def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, frames: npt.NDArray) -> tuple[list[Reason], dict]:
-    """Why the fast path would not give Blender's pose (empty: it does), and the curves with keys
-    between which it evaluates them: (bone, property, index) -> (left, right, interpolation)."""
+def _evaluated_path_reasons(
+    obj, rig: Rig, channels, object_curves, frames: npt.NDArray, names: tuple[str, ...] | None = None
+) -> tuple[list[Reason], dict]:
+    """Why the fast path would not give Blender's pose of the bones ``names`` (None: every bone;
+    empty: it does), and the curves with keys between which it evaluates them: (bone, property,
+    index) -> (left, right, interpolation)."""
+    names = rig.bone_names if names is None else names
     reasons, between = [], {}
     anim = obj.animation_data
     if any(_moves_the_object(obj, fc) for fc in object_curves):
@@ -366,9 +370,11 @@ def _evaluated_path_reasons(obj, rig: Rig, channels, object_curves, frames: npt.
     drivers = list(anim.drivers) + list(obj.data.animation_data.drivers if obj.data.animation_data else [])
     for driver in drivers:
         match = _BONE_PATH.match(driver.data_path)
+        if match and _unescape(match.group(1)) not in names:
+            continue  # a bone that places no model joint
         if (match or driver.data_path in _OBJECT_TRANSFORMS) and not driver.mute:
             reasons.append(Reason("drivers", f"drivers on {_unescape(match.group(1)) if match else 'the object'}"))
-    for name in rig.bone_names:
+    for name in names:
         pbone = obj.pose.bones[name]
         bone = pbone.bone
         if any(c.enabled and c.influence > 0 for c in pbone.constraints):
@@ -518,19 +524,26 @@ def _has_key(times: npt.NDArray, frames: npt.NDArray, step: float) -> npt.NDArra
 
 
 def read_take(
-    obj: bpy.types.Object, first: int, last: int, force_evaluated: bool = False, threads: int = 1
+    obj: bpy.types.Object,
+    first: int,
+    last: int,
+    force_evaluated: bool = False,
+    threads: int = 1,
+    bones: npt.NDArray[np.bool_] | None = None,  # (bones,) those whose pose matters (None: all)
 ) -> ArmatureTake:
     """Read ``obj``'s pose over frames ``first..last``: the fast path when it is exact, else the scene
-    evaluated frame by frame."""
+    evaluated frame by frame. Bones left out of ``bones`` (those that place no model joint: fingers,
+    face) are neither read nor checked: on the fast path they hold their current pose."""
     problem = armature_action_problem(obj)
     if problem:
         raise ReadError(problem)
     rig = armature_rig(obj)
     fcurves = action_fcurves(obj)
-    channels, object_curves = _bone_channels(fcurves, rig.bone_names)
+    names = rig.bone_names if bones is None else tuple(n for n, b in zip(rig.bone_names, bones, strict=True) if b)
+    channels, object_curves = _bone_channels(fcurves, names)
     frames, step = take_frames(channels, first, last)
     n_frames, n_bones = len(frames), len(rig.bone_names)
-    reasons, between = _evaluated_path_reasons(obj, rig, channels, object_curves, frames)
+    reasons, between = _evaluated_path_reasons(obj, rig, channels, object_curves, frames, names)
     if force_evaluated:
         reasons.append(Reason("asked", "asked for"))
 

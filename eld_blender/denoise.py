@@ -68,7 +68,8 @@ def _read(obj, options: DenoiseOptions) -> _Read:
     resolved = steps.resolve_joints(
         joint_map_for(obj, options.joint_map), rig.bone_names, obj.name, automatic=options.joint_map == "AUTO"
     )
-    take = blender_io.read_take(obj, first, last, threads=options.threads)
+    bones = resolved.bones_used(rig.skeleton.parents)  # the others place no model joint
+    take = blender_io.read_take(obj, first, last, threads=options.threads, bones=bones)
     return _Read(take, resolved, first, last)
 
 

@@ -87,6 +87,24 @@ def test_drivers_are_refused(take):
     _fails_cleanly(obj, before, r"drivers on rCollar")
 
 
+def test_constraints_and_drivers_on_bones_that_place_no_joint_do_not_stop_the_cleanup(take):
+    """A finger's constraint or driver moves no model joint and no key the cleanup writes: the take
+    is read on the fast path (those bones are not read), cleaned, and the fingers keep their keys."""
+    obj, before = take
+    constraint = obj.pose.bones["lThumb1"].constraints.new("COPY_ROTATION")
+    constraint.target, constraint.subtarget = obj, "rThumb1"
+    driver = obj.driver_add('pose.bones["rIndex1"].rotation_euler', 0)
+    driver.driver.expression = "0.1"
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT") == {"FINISHED"}
+    summary = json.loads(obj.eld_last_summary)
+    assert summary["read_path"] == "fast"
+    after = keys_snapshot(obj)
+    fingers = [path for path in before if "Thumb" in path[0] or "Index" in path[0]]
+    mapped = [path for path in before if '"lShin"' in path[0]]
+    assert fingers and all(np.array_equal(before[p][0], after[p][0]) for p in fingers)
+    assert mapped and not all(np.array_equal(before[p][0], after[p][0]) for p in mapped)
+
+
 def test_a_corrupt_model_file_is_reported(take, tmp_path):
     obj, before = take
     broken = tmp_path / "broken.onnx"
