@@ -350,6 +350,10 @@ def _between_keys(fc, keys: npt.NDArray, frames: npt.NDArray):
     return left, right, interpolation
 
 
+#: Constraints that move bones other than their owner and its children: the chain above it.
+_CHAIN_CONSTRAINTS = ("IK", "SPLINE_IK")
+
+
 def _evaluated_path_reasons(
     obj, rig: Rig, channels, object_curves, frames: npt.NDArray, names: tuple[str, ...] | None = None
 ) -> tuple[list[Reason], dict]:
@@ -383,6 +387,12 @@ def _evaluated_path_reasons(
             reasons.append(Reason("inheritance", f"non-default inheritance on {name}"))
         if np.abs(np.array(pbone.scale) - 1.0).max() > 1e-6 and (name, "scale") not in channels:
             reasons.append(Reason("scale", f"scale on {name}"))
+    read = set(names)
+    for name in (n for n in rig.bone_names if n not in read):  # an IK chain moves the bones above its owner
+        if any(
+            c.type in _CHAIN_CONSTRAINTS and c.enabled and c.influence > 0 for c in obj.pose.bones[name].constraints
+        ):
+            reasons.append(Reason("constraints", f"an IK constraint on {name}, which moves the bones above it"))
     first, last = frames[0], frames[-1]
     for (name, prop), channel in channels.items():
         if prop == "scale":

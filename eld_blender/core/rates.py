@@ -63,8 +63,8 @@ def sample_at(values: npt.NDArray, t: npt.NDArray) -> npt.NDArray:
 
 
 def upsample_by(values: npt.NDArray, factor: int) -> npt.NDArray:
-    """``sample_at(values, np.arange((frames - 1) * factor + 1) / factor)``, the same numbers, phase
-    by phase over slices: the frames themselves every ``factor``-th, those between from their four
+    """``sample_at(values, np.arange((frames - 1) * factor + 1) / factor)``, the same numbers for
+    finite values, phase by phase over slices: the frames themselves every ``factor``-th, those between from their four
     neighbours (no gathers, a fraction of the time on a long take)."""
     values = np.asarray(values, dtype=np.float64)
     n = len(values)

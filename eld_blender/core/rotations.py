@@ -203,6 +203,8 @@ def matmul3(a: FloatArray, b: FloatArray, out: FloatArray | None = None) -> Floa
     (the cleanup's frame blocks) those calls queue on one lock: several times slower than one thread.
     Elementwise products run in parallel. ``out`` must not overlap ``a`` or ``b``."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape[-1] != b.shape[-2]:
+        raise ValueError(f"cannot multiply (..., {a.shape[-2]}, {a.shape[-1]}) by (..., {b.shape[-2]}, {b.shape[-1]})")
     shape = np.broadcast_shapes(a.shape[:-2], b.shape[:-2]) + (a.shape[-2], b.shape[-1])
     out = np.empty(shape) if out is None else out
     term = np.empty(shape)

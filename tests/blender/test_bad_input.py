@@ -105,6 +105,14 @@ def test_constraints_and_drivers_on_bones_that_place_no_joint_do_not_stop_the_cl
     assert mapped and not all(np.array_equal(before[p][0], after[p][0]) for p in mapped)
 
 
+def test_an_ik_constraint_on_a_bone_that_places_no_joint_is_refused_it_moves_the_arm(take):
+    """IK moves the chain above its owner: on a finger it turns the hand and the arm."""
+    obj, before = take
+    constraint = obj.pose.bones["lIndex2"].constraints.new("IK")
+    constraint.target, constraint.subtarget = obj, "rIndex2"
+    _fails_cleanly(obj, before, r"an IK constraint on lIndex2, which moves the bones above it")
+
+
 def test_a_corrupt_model_file_is_reported(take, tmp_path):
     obj, before = take
     broken = tmp_path / "broken.onnx"

@@ -95,3 +95,5 @@ def test_matmul3_is_the_stacked_product_for_every_shape_the_solver_uses():
     out = np.empty((frames, 3, 3))
     assert matmul3(a, b.astype(np.float32), out=out) is out
     np.testing.assert_allclose(out, a @ b.astype(np.float64).astype(np.float32), rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="cannot multiply"):
+        matmul3(points, b)
