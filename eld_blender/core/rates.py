@@ -52,26 +52,23 @@ def sample_at(values: npt.NDArray, t: npt.NDArray) -> npt.NDArray:
     values = np.asarray(values, dtype=np.float64)
     if len(values) < 2:
         return np.repeat(values[:1], len(np.atleast_1d(t)), axis=0)
-    beyond = 2 * values[-1:] - values[-2:-1]
-    padded = np.concatenate([2 * values[:1] - values[1:2], values, beyond, beyond])
+    padded = _padded(values)
     last = len(values) - 1
     t = np.clip(np.asarray(t, dtype=np.float64), 0.0, last)
     i = np.floor(t).astype(int) + 1  # into padded; the source frames themselves come out exact (u = 0)
     u = (t - (i - 1)).reshape((-1,) + (1,) * (values.ndim - 1))
-    p0, p1, p2, p3 = padded[i - 1], padded[i], padded[i + 1], padded[i + 2]
-    return p1 + 0.5 * u * ((p2 - p0) + u * ((2 * p0 - 5 * p1 + 4 * p2 - p3) + u * (3 * (p1 - p2) + p3 - p0)))
+    return _catmull_rom(padded[i - 1], padded[i], padded[i + 1], padded[i + 2], u)
 
 
 def upsample_by(values: npt.NDArray, factor: int) -> npt.NDArray:
     """``sample_at(values, np.arange((frames - 1) * factor + 1) / factor)``, the same numbers for
-    finite values, phase by phase over slices: the frames themselves every ``factor``-th, those between from their four
-    neighbours (no gathers, a fraction of the time on a long take)."""
+    finite values, phase by phase over slices: the frames themselves every ``factor``-th, those
+    between from their four neighbours (no gathers, a fraction of the time on a long take)."""
     values = np.asarray(values, dtype=np.float64)
     n = len(values)
     if n < 2 or factor < 2:
         return sample_at(values, np.arange(max(n - 1, 0) * factor + 1) / factor)
-    beyond = 2 * values[-1:] - values[-2:-1]
-    padded = np.concatenate([2 * values[:1] - values[1:2], values, beyond])
+    padded = _padded(values)
     p0, p1, p2, p3 = padded[: n - 1], padded[1:n], padded[2 : n + 1], padded[3 : n + 2]
     out = np.empty(((n - 1) * factor + 1,) + values.shape[1:])
     out[::factor] = values
@@ -79,7 +76,16 @@ def upsample_by(values: npt.NDArray, factor: int) -> npt.NDArray:
     for phase in range(1, factor):
         t = (steps * factor + phase) / factor
         u = (t - np.floor(t)).reshape((-1,) + (1,) * (values.ndim - 1))
-        out[phase::factor] = p1 + 0.5 * u * (
-            (p2 - p0) + u * ((2 * p0 - 5 * p1 + 4 * p2 - p3) + u * (3 * (p1 - p2) + p3 - p0))
-        )
+        out[phase::factor] = _catmull_rom(p0, p1, p2, p3, u)
     return out
+
+
+def _padded(values: npt.NDArray) -> npt.NDArray:
+    """The frames with a point continued in a straight line before the first and (twice) after the last."""
+    beyond = 2 * values[-1:] - values[-2:-1]
+    return np.concatenate([2 * values[:1] - values[1:2], values, beyond, beyond])
+
+
+def _catmull_rom(p0, p1, p2, p3, u):
+    """The Catmull-Rom curve from ``p1`` (u = 0) to ``p2`` (u = 1)."""
+    return p1 + 0.5 * u * ((p2 - p0) + u * ((2 * p0 - 5 * p1 + 4 * p2 - p3) + u * (3 * (p1 - p2) + p3 - p0)))
