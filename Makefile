@@ -122,9 +122,11 @@ models: venv
 	$(PY) -m model_export.train --config eld --out $(CHECKPOINTS)/eld.pt
 	$(PY) -m model_export.train --config eld_paper --out $(CHECKPOINTS)/eld_paper.pt
 	$(PY) -m model_export.train --config bra --out $(CHECKPOINTS)/bra.pt
+	$(PY) -m model_export.train --config smoothnet --out $(CHECKPOINTS)/smoothnet.pt
 	$(PY) -m model_export.export $(CHECKPOINTS)/eld.pt eld_blender/models/eld.onnx
 	$(PY) -m model_export.export $(CHECKPOINTS)/eld_paper.pt eld_blender/models/eld_paper.onnx
 	$(PY) -m model_export.export $(CHECKPOINTS)/bra.pt model_export/models/bra.onnx
+	$(PY) -m model_export.export $(CHECKPOINTS)/smoothnet.pt model_export/models/smoothnet.onnx
 
 evaluate: venv
 	$(PY) -m model_export.evaluate --subjects 02,05 --out out/eval

@@ -23,6 +23,7 @@ from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS, MODEL_PARENTS, RO
 from eld_blender.core.normalize import ModelSpace, bone_lengths
 from eld_blender.core.pipeline import PipelineSettings, window_inputs
 from eld_blender.core.rates import sample_at
+from eld_blender.core.windowing import window_starts
 
 #: Split by CMU subject. Every subject is retargeted onto one body, so the split is by the person
 #: and style of motion. Boxing (02_05) exists only for subject 02 and dancing only for subject 05,
@@ -143,18 +144,22 @@ def make_example(
     settings: PipelineSettings,
     reference_lengths: npt.NDArray,
     fps: float | None = None,  # the window's capture rate (None: the model's own)
+    first: int = 0,  # the window starts at this frame of the clips (which may be longer than a window)
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32]]:
-    """(input (window, channels), target (window, 3J)) for one window, through the add-on's preprocessing.
-    The target is the clean pose relative to the clean root, in the same turned, normalised frame."""
+    """(input (window, channels), target (window, 3J)) for the window at ``first``, through the add-on's
+    preprocessing of the whole clip (its gaps filled from all of it). The target is the clean pose
+    relative to the clean root, in the same turned, normalised frame."""
     scale = float(np.sum(bone_lengths(clean[:1])[0]) / np.sum(reference_lengths))
     inputs, frames = window_inputs(noisy, missing, settings, body_scale=scale, fps=fps)
+    pick = int(np.flatnonzero(window_starts(len(clean), settings.window, settings.hop) == first)[0])
+    clean = clean[first : first + settings.window]
     space = ModelSpace(body_scale=scale, coordinate_scale_cm=settings.coordinate_scale_cm)
     target, clean_root = space.to_model(clean)
     target = target.reshape(len(clean), -1, 3).astype(np.float64)
     if settings.root_track:  # the clean root's path about the noisy window's mean root
-        target[:, ROOT_JOINT] = (clean_root - frames.centres[0]) / (scale * settings.coordinate_scale_cm)
-    target = np.einsum("ab,tjb->tja", frames.turns[0], target).reshape(len(clean), -1)
-    return inputs[0], target.astype(np.float32)
+        target[:, ROOT_JOINT] = (clean_root - frames.centres[pick]) / (scale * settings.coordinate_scale_cm)
+    target = np.einsum("ab,tjb->tja", frames.turns[pick], target).reshape(len(clean), -1)
+    return inputs[pick], target.astype(np.float32)
 
 
 def epoch_windows(takes: list[TrainingTake], window: int, hop: int, rng: np.random.Generator) -> list[tuple[int, int]]:

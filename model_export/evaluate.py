@@ -29,6 +29,7 @@ import numpy as np
 from scipy.ndimage import binary_dilation
 
 from eld_blender.core.cmu import read_index, take_model_positions
+from eld_blender.core.contacts import FOOT_POINTS, contact_frames, foot_contacts, point_floor_cm
 from eld_blender.core.jointset import (
     CMU_BVH_JOINT_MAP,
     LEFT_KNEE,
@@ -36,6 +37,7 @@ from eld_blender.core.jointset import (
     MODEL_PARENTS,
     skeleton_model_positions,
 )
+from eld_blender.core.metrics import contact_slides_cm, floor_depths_cm
 from eld_blender.core.normalize import bone_lengths
 from eld_blender.core.protocols import (
     PROTOCOLS,
@@ -57,10 +59,11 @@ from . import baselines
 from .data import SPLIT
 
 BASELINES_FILE = Path(__file__).with_name("baselines.json")
-#: the learned comparator lives beside the offline code; the add-on ships eld and eld_paper
+#: the learned comparators live beside the offline code; the add-on ships eld and eld_paper
 DEFAULT_MODELS = (
     str(Path(__file__).with_name("models") / "bra.onnx"),
     shipped_model_path("eld_paper"),
+    str(Path(__file__).with_name("models") / "smoothnet.onnx"),
     shipped_model_path("eld"),
 )
 WRISTS = [MODEL_JOINTS.index("rHand"), MODEL_JOINTS.index("lHand")]
@@ -82,6 +85,8 @@ QUICK = ("snr10", "gap60", "jitter1cm")
 RATES = (24.0, 30.0, 60.0, 120.0)
 #: The protocols the rigged path (corruption baked into bone rotations) is scored on at every rate.
 RIGGED_PROTOCOLS = ("snr20", "jitter1cm")
+#: The protocols on whose cleaned output foot contacts are found and scored against the clean take's.
+CONTACT_PROTOCOLS = ("jitter1cm", "snr20")
 
 
 def rate_key(fps: float) -> str:
@@ -161,8 +166,10 @@ class Cell:
         self.sq = self.n = self.msq = self.mn = self.sq_all = self.n_all = 0.0
         self.ble = self.mpjpe = self.accel = self.frames = self.acc_frames = self.all_frames = 0.0
         self.speed_ratios = []
+        self.slide = self.slides = self.true_slide = self.depth = self.depths = 0.0
 
     def add(self, estimate, truth, missing, fps, glitches=None):
+        self._add_feet(estimate, truth, fps, glitches)
         diff_all = estimate - truth
         self.sq_all += float(np.sum(diff_all**2))
         self.n_all += diff_all.size
@@ -188,6 +195,19 @@ class Cell:
             peak = lambda p: np.max(np.linalg.norm(np.diff(p[:, WRISTS], axis=0)[step], axis=-1))  # noqa: E731
             self.speed_ratios.append(float(peak(estimate) / peak(truth)))
 
+    def _add_feet(self, estimate, truth, fps, glitches) -> None:
+        """Foot skate and floor penetration of ``estimate`` on the clean take's scored contact frames."""
+        contacts = contact_frames(truth, fps)
+        if glitches is not None:
+            contacts = {j: on & ~glitches for j, on in contacts.items()}
+        slides = contact_slides_cm(estimate, contacts, fps)
+        self.slide += float(slides.sum())
+        self.true_slide += float(contact_slides_cm(truth, contacts, fps).sum())
+        self.slides += len(slides)
+        depths = floor_depths_cm(estimate, contacts, {j: point_floor_cm(truth[:, j]) for j in contacts})
+        self.depth += float(depths.sum())
+        self.depths += len(depths)
+
     def record(self) -> dict:
         def ratio(total, count):
             return float(total / count) if count else None
@@ -199,11 +219,35 @@ class Cell:
             mpjpe_cm=ratio(self.mpjpe, self.frames),
             accel_error=ratio(self.accel, self.acc_frames),
             peak_speed_ratio=float(np.mean(self.speed_ratios)) if self.speed_ratios else None,
+            foot_skate_cm=ratio(self.slide, self.slides),
+            reference_skate_cm=ratio(self.true_slide, self.slides),
+            floor_penetration_cm=ratio(self.depth, self.depths),
             n_windows=int(self.all_frames // 120),
             rmse_every_frame_cm=float(np.sqrt(self.sq_all / self.n_all)),
             glitch_frames=int(self.all_frames - self.frames),
             frames=int(self.all_frames),
         )
+
+
+class ContactScore:
+    """Foot contacts found on a cleaned take against those of its clean take, per foot, over takes."""
+
+    def __init__(self):
+        self.counts = {foot: np.zeros(3) for foot in FOOT_POINTS}  # true, false and missed contact frames
+
+    def add(self, truth, estimate, fps) -> None:
+        labelled, detected = foot_contacts(truth, fps), foot_contacts(estimate, fps)
+        for foot, counts in self.counts.items():
+            on, seen = labelled[foot], detected[foot]
+            counts += [np.sum(on & seen), np.sum(~on & seen), np.sum(on & ~seen)]
+
+    def record(self) -> dict:
+        out = {}
+        for foot, (hit, false, missed) in self.counts.items():
+            out[f"{foot}_precision"] = float(hit / (hit + false)) if hit + false else None
+            out[f"{foot}_recall"] = float(hit / (hit + missed)) if hit + missed else None
+            out[f"{foot}_contact_frames"] = int(hit + missed)
+        return out
 
 
 def _load_models(paths) -> dict:
@@ -235,6 +279,7 @@ def evaluate_rate(
     ``eld_unrepaired`` leaves out the frames where the add-on found and repaired a fault too) and to
     its own output of the 1 cm jitter protocol (``second_pass``). ``glitches``: take -> unscored frames."""
     cells: dict[tuple, Cell] = {}
+    found: dict[tuple, ContactScore] = {}
     cleaned_once = {}
     for protocol in protocols:
         start = time.time()
@@ -249,6 +294,9 @@ def evaluate_rate(
                     )
             if protocol.name == "jitter1cm" and "eld" in estimates:
                 cleaned_once[name] = estimates["eld"]
+            if protocol.name in CONTACT_PROTOCOLS and "eld" in estimates:
+                for group in (motion_type, "all"):
+                    found.setdefault((protocol.name, group), ContactScore()).add(truth, estimates["eld"], fps)
             if figure is not None and not figure and protocol.name == "gap120" and motion_type == "walking":
                 figure.append((name, truth, noisy, estimates))
         print(f"  {rate_key(fps)} fps {protocol.name}: {time.time() - start:.1f} s", flush=True)
@@ -275,9 +323,13 @@ def evaluate_rate(
                         estimate, reference, none, fps, glitches[name] if unscored is None else unscored
                     )
     by_name = {p.name: p for p in protocols}
+    contacts = [
+        dict(protocol=f"contacts_{pname}", fps=fps, motion_type=group, method="eld", **score.record())
+        for (pname, group), score in found.items()
+    ]
     return [
         _record(pname, fps, group, method, cell, by_name.get(pname)) for (pname, group, method), cell in cells.items()
-    ]
+    ] + contacts
 
 
 def evaluate_rigged(paths, fps: float, params: dict, denoiser, glitches: dict) -> list[dict]:

@@ -39,7 +39,9 @@ def load_checkpoint(path: str) -> tuple[torch.nn.Module, dict]:
 
 
 def metadata(checkpoint: dict, model_name: str) -> dict[str, str]:
-    pipeline = {**checkpoint["pipeline"], "hop": INFERENCE_HOP}
+    pipeline = dict(checkpoint["pipeline"])
+    if pipeline.get("blend", "crossfade") == "crossfade":  # SmoothNet keeps its windows at every frame
+        pipeline["hop"] = INFERENCE_HOP
     history = checkpoint.get("history", [])
     best = checkpoint["training"].get("best_epoch")
     return {

@@ -23,7 +23,8 @@ padded to keep the window length (on the left, causal, as in LSTNet; on both sid
 is not in the paper and is left out of ``eld_paper``; the ``residual`` option plays its role.
 
 ``ELDConfig`` holds every choice; :data:`CONFIGS` names the paper-faithful model ``eld_paper``, the
-improved default ``eld`` and the BRA-style bidirectional recurrent autoencoder ``bra``.
+improved default ``eld``, the BRA-style bidirectional recurrent autoencoder ``bra`` and the learned
+peer ``smoothnet`` (:class:`SmoothNet`).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ REMOVED_OPTIONS = {"fit_residual_inputs": True, "identity_track": False}
 
 @dataclass(frozen=True)
 class ELDConfig:
-    arch: str = "eld"  # "eld" (encoder, LSTNet, decoder) or "bra" (bidirectional recurrent autoencoder)
+    arch: str = "eld"  # "eld" (encoder, LSTNet, decoder), "bra" (bidirectional recurrent autoencoder) or "smoothnet"
     n_joints: int = 22  # model joints (eld_blender.core.jointset.MODEL_JOINTS); the paper has 31
     window: int = 120  # frames per window: the paper's 120-frame segments
     encoder_dims: tuple[int, ...] = (128, 256, 512)  # paper: 93 -> 128 -> 256 -> 512
@@ -72,6 +73,10 @@ class ELDConfig:
     # with 12 tracks and a gain of 1 the mix stayed near uniform (every width in every cell).
     mix_gain: float = 1.0
     bra_hidden: int = 512  # bra only: GRU width
+    # smoothnet only (Zeng et al., ECCV 2022): one MLP along time, shared by every coordinate
+    smoothnet_hidden: int = 512  # SmoothNet: Linear(T, 512)
+    smoothnet_residual: int = 256  # SmoothNet's released checkpoints: residual blocks 512 -> 256 -> 512
+    smoothnet_blocks: int = 3  # ... and 3 of them
 
     @property
     def n_tracks(self) -> int:
@@ -120,6 +125,8 @@ CONFIGS: dict[str, ELDConfig] = {
         mix_gain=10.0,
     ),
     "bra": ELDConfig(arch="bra", mask_input=False, residual=False),
+    # window and sizes chosen on the validation subjects (docs/RESULTS.md, "SmoothNet")
+    "smoothnet": ELDConfig(arch="smoothnet", window=64, dropout=0.5),
 }
 
 
@@ -234,6 +241,53 @@ class GaussianBank(nn.Module):
         return y.reshape(b, self.n_scales, t, c).permute(0, 2, 1, 3)  # (batch, frames, tracks, channels)
 
 
+class SmoothNetBlock(nn.Module):
+    """SmoothNet's residual block: Linear, Dropout, LeakyReLU(0.2), twice, plus the identity."""
+
+    def __init__(self, hidden: int, residual: int, dropout: float):
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.Linear(hidden, residual),
+            nn.Dropout(dropout),
+            nn.LeakyReLU(0.2),
+            nn.Linear(residual, hidden),
+            nn.Dropout(dropout),
+            nn.LeakyReLU(0.2),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.body(x)
+
+
+class SmoothNet(nn.Module):
+    """SmoothNet (Zeng et al., ECCV 2022): each coordinate's window of T values goes through one MLP
+    along time, shared by all coordinates. Input (batch, window, 3*joints), output the same; no mask
+    input (gaps are filled linearly before it) and no tanh."""
+
+    def __init__(self, cfg: ELDConfig):
+        super().__init__()
+        if cfg.mask_input or cfg.rate_input or cfg.n_tracks:
+            raise ValueError("smoothnet takes the positions alone")
+        self.cfg = cfg
+        self.encoder = nn.Sequential(nn.Linear(cfg.window, cfg.smoothnet_hidden), nn.LeakyReLU(0.1))
+        self.blocks = nn.Sequential(
+            *[
+                SmoothNetBlock(cfg.smoothnet_hidden, cfg.smoothnet_residual, cfg.dropout)
+                for _ in range(cfg.smoothnet_blocks)
+            ]
+        )
+        self.decoder = nn.Linear(cfg.smoothnet_hidden, cfg.window)
+
+    def for_inference(self) -> SmoothNet:
+        import copy
+
+        return copy.deepcopy(self).eval()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        along_time = x.transpose(1, 2)  # (batch, 3J, window)
+        return self.decoder(self.blocks(self.encoder(along_time))).transpose(1, 2)
+
+
 class ELD(nn.Module):
     """Input (batch, window, n_inputs) in model space; output (batch, window, 3*joints) in [-1, 1]."""
 
@@ -327,13 +381,13 @@ class ELD(nn.Module):
         return torch.tanh(correction)
 
 
-def build(cfg: ELDConfig) -> ELD:
-    return ELD(cfg)
+def build(cfg: ELDConfig) -> ELD | SmoothNet:
+    return SmoothNet(cfg) if cfg.arch == "smoothnet" else ELD(cfg)
 
 
-def load_weights(model: ELD, state_dict: dict) -> None:
+def load_weights(model: nn.Module, state_dict: dict) -> None:
     """Load trained weights (strict: a checkpoint of another shape is refused)."""
     model.load_state_dict(state_dict)
 
 
-__all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "build", "load_weights"]
+__all__ = ["CONFIGS", "ELD", "ELDConfig", "LSTNet", "SmoothNet", "build", "load_weights"]

@@ -51,10 +51,12 @@ PAPER_EPOCH_S = {
     "everyday": (1.833, 1.944, 1.092),
     "dancing": (0.775, 0.881, 0.475),
 }  # ELD, BRA, ERD
-#: the models the evaluation runs by default, by name (bra, eld_paper, eld)
+#: the models the evaluation runs by default, by name (bra, eld_paper, smoothnet, eld)
 MODEL_PATHS = {Path(p).stem: Path(p) for p in DEFAULT_MODELS}
 CLASSICAL = ("butterworth", "savgol", "gaussian", "pchip", "spline", "svt", "kinematic")
-LEARNED = ("bra", "eld_paper", "eld")
+LEARNED = ("bra", "eld_paper", "smoothnet", "eld")
+#: what `eld` is held against model by model (issue 18): the learned peers, and the kinematic fill in the gap cells
+PEERS = ("bra", "eld_paper", "smoothnet")
 
 
 def _index(records):
@@ -80,8 +82,8 @@ def _header(idx: dict, types: list[str], protocols: list[str], glitches: dict) -
         "(per coordinate), BLE eq. 6 (summed over the 21 bones, averaged over frames). Baselines were tuned "
         "per protocol on the validation subjects (09, 12) and saved in `model_export/baselines.json`. "
         "`eld` runs as the add-on runs it (the spikes its Fill Gaps detects go in as missing, then the model, "
-        "then rest bone lengths enforced); `eld_paper` and `bra` "
-        "are the raw network outputs. Gaps are filled linearly for `noisy` and the smoothers.",
+        "then rest bone lengths enforced); `eld_paper`, `bra` and `smoothnet` "
+        "are the raw network outputs. Gaps are filled linearly for `noisy`, the smoothers and `smoothnet`.",
         "",
     ]
     if any(glitches.values()):
@@ -113,6 +115,26 @@ def _table(idx: dict, types: list[str], metric: str, title: str, prots: list[str
         if any(c != "-" for c in row):
             out.append(f"| {m} | " + " | ".join(row) + " |")
     return out + [""]
+
+
+def _feet(idx: dict, types: list[str], prots: list[str]) -> list[str]:
+    """Foot skate and floor penetration on the clean take's contact frames, with the clean take's own skate."""
+    lines = []
+    for metric, title in (
+        ("foot_skate_cm", "Foot skate: slide per contact frame (cm), on the clean take's foot contacts"),
+        ("floor_penetration_cm", "Floor penetration: depth below the floor on the clean take's contact frames (cm)"),
+    ):
+        table = _table(idx, types, metric, title, prots)
+        if metric == "foot_skate_cm":
+            own = [_fmt(idx.get((p, t, "noisy"), {}).get("reference_skate_cm")) for t in types for p in prots]
+            table.insert(-1, "| the clean take itself | " + " | ".join(own) + " |")
+        lines += table
+    intro = (
+        "Contacts: `eld_blender/core/contacts.py` on the clean take (a foot point near its floor and still "
+        "against its own swing speed); the slide is measured across 0.1 s, so frame-to-frame noise does not "
+        "count as sliding."
+    )
+    return [lines[0], "", intro, *lines[1:]]
 
 
 def _paper_ratios(idx: dict) -> list[str]:
@@ -178,6 +200,42 @@ def _who_wins(idx: dict, types: list[str], protocols: list[str]) -> tuple[list[s
             "",
         ]
     return lines, total
+
+
+def _against_peers(idx: dict, types: list[str], protocols: list[str]) -> list[str]:
+    """`eld` against each learned peer (and the kinematic fill where a knee is lost), cell by cell:
+    RMSE, and for the gap protocols the RMSE over the missing knee too."""
+    peers = [m for m in PEERS if any(k[2] == m for k in idx)]
+    if not peers:
+        return []
+    columns = [*peers, "kinematic"]
+    lines = [
+        "## Does `eld` beat the learned models (and the kinematic fill)?",
+        "",
+        "Margin: `eld`'s error over the best of the others in the row (below 1: `eld` wins). "
+        "`masked` rows score only the missing knee.",
+        "",
+        "| protocol | motion | metric | " + " | ".join(columns) + " | eld | eld / best | eld wins |",
+        "|---|---|---|" + "---|" * (len(columns) + 3),
+    ]
+    wins = total = 0
+    for p in protocols:
+        for metric in ("rmse_cm", "masked_rmse_cm") if p.startswith("gap") else ("rmse_cm",):
+            for t in [*types, "all"]:
+                eld = idx.get((p, t, "eld"), {}).get(metric)
+                others = {m: idx.get((p, t, m), {}).get(metric) for m in columns}
+                known = [v for v in others.values() if v is not None]
+                if eld is None or not known:
+                    continue
+                win = eld < min(known)
+                wins += win
+                total += 1
+                lines.append(
+                    f"| {p} | {t} | {'masked' if metric == 'masked_rmse_cm' else 'rmse'} | "
+                    + " | ".join(_fmt(others[m]) for m in columns)
+                    + f" | {eld:.2f} | {eld / min(known):.2f} | {'yes' if win else 'no'} |"
+                )
+    return lines + ["", f"`eld` beats every other model in {wins} of {total} cells.", ""]
 
 
 def _every_frame(idx: dict, types: list[str], protocols: list[str], real: list[str], glitches, total) -> list[str]:
@@ -257,9 +315,11 @@ def report_tables(records: list[dict], checkpoints: dict[str, dict]) -> str:
         ("accel_error", "Acceleration error (m/s^2), realistic corruptions", real),
     ):  # fmt: skip
         lines += _table(idx, types, metric, title, prots)
+    lines += _feet(idx, types, [*snr, *real])
     lines += _paper_ratios(idx)
     wins, total = _who_wins(idx, types, protocols)
     lines += wins
+    lines += _against_peers(idx, types, protocols)
     if any(glitches.values()) and all("rmse_every_frame_cm" in r for r in records):
         lines += _every_frame(idx, types, protocols, real, glitches, total)
     if any(r["motion_type"] == "boxing" and r["protocol"] in ("snr20", "jitter1cm") for r in records):
@@ -280,7 +340,7 @@ def at_source_rate(records: list[dict]) -> list[dict]:
     """The records of the paper's protocols at 120 fps (records from before the rates count as 120)."""
     return [
         r for r in records if r.get("fps", 120.0) == 120.0 and r["protocol"] not in ("clean", "second_pass")
-        and not r["protocol"].startswith("rigged_")
+        and not r["protocol"].startswith(("rigged_", "contacts_"))
     ]  # fmt: skip
 
 
@@ -311,12 +371,16 @@ def rates_section(records: list[dict]) -> str:
     ]
     for fps in rates:
         idx = _index([r for r in records if r.get("fps") == fps])
-        protocols = [p for p in dict.fromkeys(k[0] for k in idx) if p not in ("clean", "second_pass")]
+        protocols = [
+            p
+            for p in dict.fromkeys(k[0] for k in idx)
+            if p not in ("clean", "second_pass") and not p.startswith("contacts_")
+        ]
         lines += [
             f"### {fps:g} fps",
             "",
-            "| protocol | noisy | best classical | eld | eld / best | cells met |",
-            "|---|---|---|---|---|---|",
+            "| protocol | noisy | best classical | eld | eld / best | cells met | skate: noisy, eld (clean take) |",
+            "|---|---|---|---|---|---|---|",
         ]
         for p in protocols:
             best, eld, noisy = _best_classical(idx, p, "all"), idx.get((p, "all", "eld")), idx.get((p, "all", "noisy"))
@@ -324,9 +388,13 @@ def rates_section(records: list[dict]) -> str:
                 continue
             met = [_meets(idx, p, m) for m in MOTIONS]
             met = [m for m in met if m is not None]
+            skate = (
+                f"{_fmt(noisy.get('foot_skate_cm'), 3)}, {_fmt(eld.get('foot_skate_cm'), 3)} "
+                f"({_fmt(noisy.get('reference_skate_cm'), 3)})"
+            )
             lines.append(
                 f"| {p} | {_fmt(noisy['rmse_cm'])} | {best[1]} {best[0]:.2f} | {eld['rmse_cm']:.2f} | "
-                f"{eld['rmse_cm'] / best[0]:.2f} | {sum(met)} of {len(met)} |"
+                f"{eld['rmse_cm'] / best[0]:.2f} | {sum(met)} of {len(met)} | {skate} |"
             )
         lines.append("")
     lines += [
@@ -361,11 +429,46 @@ def rates_section(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: Issue 16's target for the contacts found on the cleaned output, fixed before the test numbers were seen.
+CONTACT_TARGET = 0.9
+CONTACT_MOTIONS = ("walking", "running/jumping", "everyday")
+
+
+def contacts_section(records: list[dict]) -> str:
+    """Foot contacts found on `eld`'s output against the clean take's, per rate, protocol, motion and foot."""
+    found = [r for r in records if r["protocol"].startswith("contacts_")]
+    if not found:
+        return ""
+    rates = sorted({r["fps"] for r in found})
+    lines = [
+        "## Foot contacts found on the cleaned take (`eld`) against the clean take's",
+        "",
+        "Precision / recall of contact frames per foot (`core/contacts.py`, limits chosen on the training and "
+        "validation subjects by `python -m model_export.tune_contacts`). Target: at least "
+        f"{CONTACT_TARGET:g} for each foot on walking, running/jumping and everyday takes.",
+        "",
+        "| rate | protocol | motion | left P / R | right P / R | contact frames (left, right) | target met |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for fps in rates:
+        for r in [r for r in found if r["fps"] == fps]:
+            values = [r[f"{f}_{m}"] for f in ("left", "right") for m in ("precision", "recall")]
+            met = "-"
+            if r["motion_type"] in CONTACT_MOTIONS:
+                met = "yes" if all(v is not None and v >= CONTACT_TARGET for v in values) else "no"
+            lines.append(
+                f"| {fps:g} fps | {r['protocol'].removeprefix('contacts_')} | {r['motion_type']} | "
+                f"{_fmt(values[0], 3)} / {_fmt(values[1], 3)} | {_fmt(values[2], 3)} / {_fmt(values[3], 3)} | "
+                f"{r['left_contact_frames']}, {r['right_contact_frames']} | {met} |"
+            )
+    return "\n".join([*lines, ""]) + "\n"
+
+
 def training_records() -> dict[str, dict]:
     """name -> config_name, training settings and seconds per epoch: from checkpoints/NAME.pt when it
     is there, else from the shipped model's metadata (models exported before it was recorded have none)."""
     out = {}
-    for name in ("eld", "eld_paper", "bra"):
+    for name in ("eld", "eld_paper", "bra", "smoothnet"):
         path = Path("checkpoints") / f"{name}.pt"
         if path.exists():
             ck = torch.load(path, map_location="cpu", weights_only=False)
@@ -388,6 +491,7 @@ def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     records = json.loads(Path(argv[0]).read_text())
     text = report_tables(at_source_rate(records), training_records()) + "\n" + rates_section(records)
+    text += contacts_section(records)
     out = Path(argv[1])
     previous = out.read_text() if out.exists() else ""
     marker = "<!-- reading -->"

@@ -1,4 +1,4 @@
-"""Train ELD (or the BRA comparator) on the CMU takes, split by subject.
+"""Train ELD (or the BRA and SmoothNet comparators) on the CMU takes, split by subject.
 
     python -m model_export.train --config eld --out checkpoints/eld.pt
     python -m model_export.train --config eld_paper --out checkpoints/eld_paper.pt
@@ -6,7 +6,8 @@
 
 Corruption is sampled on the fly (jitter over a range of SNR and sigma, gaps, occlusions, spikes),
 so every epoch sees new noise on the same clean windows. The loss is the paper's eq. 4:
-0.98 x position (mean squared error) + 0.02 x bone length (mean absolute error), in model space.
+0.98 x position (mean squared error) + 0.02 x bone length (mean absolute error), in model space;
+SmoothNet's own for ``smoothnet``.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ DEFAULTS = dict(
     batch_size=96,  # paper: 96
     lr=1e-3,  # Adam
     hop=0,  # training windows start every `hop` frames (random phase each epoch); 0: the config's own
+    window=0,  # frames per model window; 0: the config's own (smoothnet: chosen among 32, 64 and 128)
     seed=0,
     threads=2,
     smoke=False,
@@ -84,6 +86,10 @@ PAPER_TRAINING = dict(
     relative_loss=False,
     cosine=False,
     root_track=False,
+    loss="paper",  # eq. 4 (POSITION_WEIGHT, BONE_WEIGHT); "smoothnet": SmoothNet's L1 terms (SMOOTHNET_ACCEL_WEIGHT)
+    amsgrad=False,
+    lr_decay=1.0,  # the learning rate times this after each epoch
+    context=0,  # > window: each window cut from the middle of this many corrupted frames (see batches)
 )
 TRAINING = {
     "eld_paper": PAPER_TRAINING,
@@ -100,10 +106,27 @@ TRAINING = {
         relative_loss=True,
         cosine=True,
         root_track=True,
+        loss="paper",
+        amsgrad=False,
+        lr_decay=1.0,
+        context=0,
     ),
     "bra": PAPER_TRAINING,
+    # SmoothNet's own recipe: L1 + 0.1 x L1 of the acceleration, Adam (amsgrad), lr x 0.95 an epoch
+    "smoothnet": dict(
+        PAPER_TRAINING,
+        fill="interpolate",  # no mask input: gaps filled linearly before it, as a user would
+        root_track=True,  # the root's path is smoothed too, as every other coordinate
+        epochs=20,
+        hop=8,
+        loss="smoothnet",
+        amsgrad=True,
+        lr_decay=0.95,
+        context=120,  # a 32-frame window's gaps are filled from the frames around it, as in a take
+    ),
 }
 POSITION_WEIGHT, BONE_WEIGHT = 0.98, 0.02  # paper, eq. 4
+SMOOTHNET_ACCEL_WEIGHT = 0.1  # SmoothNet: L1 on positions + 0.1 x L1 on second differences
 VERSION = "0.1.0"
 # -----------------------------------------------------------------------------
 
@@ -140,32 +163,54 @@ def loss_terms(
     return position.mean(), bone.mean()
 
 
-def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None):
-    pairs = epoch_windows(takes, settings.window, hop, rng)
+def smoothnet_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """SmoothNet's loss: L1 on positions plus SMOOTHNET_ACCEL_WEIGHT x L1 on the second differences in
+    time. (batch, window, 3J) tensors in model space."""
+    position = torch.mean(torch.abs(pred - target))
+    accel = torch.mean(torch.abs(torch.diff(pred, n=2, dim=1) - torch.diff(target, n=2, dim=1)))
+    return position + SMOOTHNET_ACCEL_WEIGHT * accel
+
+
+def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None, context=0):
+    """(inputs, targets) batches over the takes' windows. With ``context`` longer than the window,
+    each window is the middle of ``context`` corrupted frames."""
+    length = max(settings.window, context)
+    first = (length - settings.window) // 2
+    if first:  # windows a divisor of first apart (one of them at first): the same example, fewer windows made
+        settings = replace(settings, hop=max(d for d in range(1, settings.window + 1) if first % d == 0))
+    pairs = epoch_windows(takes, length, hop, rng)
     for i in range(0, len(pairs), batch_size):
         xs, ys = [], []
         for k, (take_index, start) in enumerate(pairs[i : i + batch_size]):
             local = rng if fixed_corruption_seed is None else np.random.default_rng(fixed_corruption_seed + i + k)
-            clean, fps = sample_window(takes[take_index], start, settings.window, aug, local)
+            clean, fps = sample_window(takes[take_index], start, length, aug, local)
             noisy, missing = training_corruption(clean, local)
-            x, y = make_example(clean, noisy, missing, settings, reference, fps)
+            x, y = make_example(clean, noisy, missing, settings, reference, fps, first)
             xs.append(x)
             ys.append(y)
         yield torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
 
 
-def evaluate_loss(model, takes, settings, reference, hop, parents, rates=()) -> tuple[float, float]:
-    """Validation loss and position RMSE in cm (reference body), with a fixed corruption seed (and
-    fixed capture rates drawn from ``rates``)."""
+def training_loss(pred, x, y, parents, choices, floor) -> torch.Tensor:
+    """The config's training loss of a batch's predictions ``pred`` for inputs ``x``, targets ``y``."""
+    if choices["loss"] == "smoothnet":
+        return smoothnet_loss(pred, y)
+    position, bone = loss_terms(pred, y, parents, x if choices["relative_loss"] else None, floor)
+    return POSITION_WEIGHT * position + BONE_WEIGHT * bone
+
+
+def evaluate_loss(model, takes, settings, reference, hop, parents, choices) -> tuple[float, float]:
+    """Validation loss (the config's own, without the relative weighting) and position RMSE in cm
+    (reference body), with a fixed corruption seed (and fixed capture rates from the config's)."""
     model.eval()
     total, sq, count, windows = 0.0, 0.0, 0, 0
     rng = np.random.default_rng(1234)
-    aug = Augment(rates=rates)
+    aug = Augment(rates=choices["augment"].rates)
+    plain = dict(choices, relative_loss=False)
     with torch.no_grad():
-        for x, y in batches(takes, settings, reference, aug, rng, 256, hop, fixed_corruption_seed=99):
+        for x, y in batches(takes, settings, reference, aug, rng, 256, hop, 99, choices["context"]):
             pred = model(x)
-            position, bone = loss_terms(pred, y, parents)
-            total += float(POSITION_WEIGHT * position + BONE_WEIGHT * bone) * len(x)
+            total += float(training_loss(pred, x, y, parents, plain, RELATIVE_FLOOR)) * len(x)
             sq += float(torch.sum((pred - y) ** 2))
             count += y.numel()
             windows += len(x)
@@ -180,6 +225,8 @@ def _configured(args: argparse.Namespace) -> tuple[ELDConfig, dict]:
     cfg: ELDConfig = CONFIGS[args.config]
     if choices["dropout"] is not None:
         cfg = replace(cfg, dropout=choices["dropout"])
+    if args.window:
+        cfg = replace(cfg, window=args.window)
     for name in filter(None, args.ablate.split(",")):
         cfg, choices = ablated(cfg, choices, name)
     return cfg, choices
@@ -198,6 +245,9 @@ def _data(args: argparse.Namespace, cfg: ELDConfig, choices: dict):
         heading=choices["heading"],
         root_track=choices["root_track"],
         rate_input=cfg.rate_input,
+        # SmoothNet's windows start at every frame and are averaged; the others cross-fade (export.INFERENCE_HOP)
+        hop=1 if cfg.arch == "smoothnet" else PipelineSettings.hop,
+        blend="mean" if cfg.arch == "smoothnet" else "crossfade",
         reference_bone_lengths_cm=tuple(float(v) for v in reference),
     )
     frames = sum(len(t.positions) for t in train_takes)
@@ -227,8 +277,7 @@ def _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, 
     for step, (x, y) in enumerate(epoch_batches):
         if smoke and step >= 3:
             break
-        position, bone = loss_terms(model(x), y, parents, x if choices["relative_loss"] else None, floor)
-        loss = POSITION_WEIGHT * position + BONE_WEIGHT * bone
+        loss = training_loss(model(x), x, y, parents, choices, floor)
         optimizer.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -249,12 +298,13 @@ def train(args: argparse.Namespace) -> dict:
     train_takes, val_takes, reference, settings = _data(args, cfg, choices)
     model = _model(args, cfg)
     floor = (args.relative_floor_cm / settings.coordinate_scale_cm) ** 2
-    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
+    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, amsgrad=choices["amsgrad"])
     parents = torch.as_tensor(MODEL_PARENTS)
     epochs = 1 if args.smoke else (args.epochs or choices["epochs"])
     hop = args.hop or choices["hop"]
     batch_size = 8 if args.smoke else args.batch_size
-    steps_per_epoch = len(epoch_windows(train_takes, settings.window, hop, np.random.default_rng(0))) // batch_size
+    length = max(settings.window, choices["context"])
+    steps_per_epoch = len(epoch_windows(train_takes, length, hop, np.random.default_rng(0))) // batch_size
     scheduler = (
         torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, epochs * steps_per_epoch))
         if choices["cosine"]
@@ -263,12 +313,14 @@ def train(args: argparse.Namespace) -> dict:
     history, best = [], None
     for epoch in range(1, epochs + 1):
         start = time.time()
-        epoch_batches = batches(train_takes, settings, reference, choices["augment"], rng, batch_size, hop)
-        losses = _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, args.smoke)
-        seconds = time.time() - start
-        val_loss, val_rmse = evaluate_loss(
-            model, val_takes, settings, reference, 120, parents, choices["augment"].rates
+        epoch_batches = batches(
+            train_takes, settings, reference, choices["augment"], rng, batch_size, hop, context=choices["context"]
         )
+        losses = _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, args.smoke)
+        for group in optimizer.param_groups:
+            group["lr"] *= choices["lr_decay"]
+        seconds = time.time() - start
+        val_loss, val_rmse = evaluate_loss(model, val_takes, settings, reference, 120, parents, choices)
         history.append(
             dict(
                 epoch=epoch, train_loss=float(np.mean(losses)), val_loss=val_loss, val_rmse_cm=val_rmse, seconds=seconds

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from .contacts import UP, point_speed_cm_s
 from .jointset import MODEL_PARENTS
 from .normalize import bone_lengths
 
@@ -59,3 +60,27 @@ def peak_speed_cm_s(joint_positions: npt.NDArray, joints: list[int] | npt.NDArra
     """Highest speed of the given joints over the take, in cm/s."""
     velocity = np.diff(np.asarray(joint_positions)[:, joints], axis=0) * fps
     return float(np.max(np.linalg.norm(velocity, axis=-1)))
+
+
+def contact_slides_cm(
+    joint_positions: npt.NDArray, contacts: dict[int, npt.NDArray[np.bool_]], fps: float, span_s: float = 0.05
+) -> npt.NDArray[np.float64]:
+    """Foot skate: on each contact frame of each foot point (``contacts``: joint -> (frames,), from
+    the clean take), how far it moves over the floor per frame, measured across ``span_s`` either
+    side; all points together. Measured over a span so that a take's frame-to-frame noise (about
+    0.4 cm a frame on a clean CMU walk's planted ankle) does not count as sliding, and a foot that
+    slides steadily counts in full."""
+    slides = [
+        point_speed_cm_s(np.asarray(joint_positions)[:, joint], fps, span_s, horizontal=True)[on] / fps
+        for joint, on in contacts.items()
+    ]
+    return np.concatenate(slides) if slides else np.zeros(0)
+
+
+def floor_depths_cm(
+    joint_positions: npt.NDArray, contacts: dict[int, npt.NDArray[np.bool_]], floors_cm: dict[int, float]
+) -> npt.NDArray[np.float64]:
+    """Floor penetration: how far below its floor (``floors_cm``: joint -> the height it rests at in
+    the clean take) each foot point is on its contact frames, 0 where it is above, all points together."""
+    depths = [np.maximum(0.0, floors_cm[j] - np.asarray(joint_positions)[on, j, UP]) for j, on in contacts.items()]
+    return np.concatenate(depths) if depths else np.zeros(0)

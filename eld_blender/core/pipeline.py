@@ -12,7 +12,8 @@ For each window of ``window`` frames (hop ``hop``):
    average over it, and turned back after the model;
 4. with ``mask_input`` on, one 0/1 channel per joint says which joints were missing; with
    ``rate_input`` on, one more channel holds the take's frame rate (:func:`~.rates.rate_channel`);
-5. the model maps each window to root-relative coordinates; windows are cross-faded back.
+5. the model maps each window to root-relative coordinates; windows are cross-faded back (or, with
+   ``blend="mean"``, averaged).
 
 With ``root_track`` off, the root's own trajectory is carried through from the (filled) input. With
 it on, the root joint's channels (always 0 in root-relative coordinates) carry instead the root's
@@ -36,6 +37,9 @@ from .windowing import blend_windows, split_windows
 LEFT_HIP = MODEL_JOINTS.index("lThigh")
 RIGHT_HIP = MODEL_JOINTS.index("rThigh")
 FILL_MODES = ("zero", "interpolate", "chain")
+#: "crossfade": overlapping windows cross-faded (windowing.blend_windows); "mean": each frame the
+#: average of every window over it, as SmoothNet's windows at every frame are
+BLEND_MODES = ("crossfade", "mean")
 #: A model told the rate cleans a take below this rate at twice its rate, in between frames put in
 #: by Catmull-Rom, and hands back its own frames: better than the take's own rate there, for twice
 #: the inference (docs/RESULTS.md, "Frame rates").
@@ -63,6 +67,7 @@ class PipelineSettings:
     heading: bool = False
     root_track: bool = False
     rate_input: bool = False
+    blend: str = "crossfade"  # one of BLEND_MODES
     joint_names: tuple[str, ...] = MODEL_JOINTS
     parents: tuple[int, ...] = tuple(int(p) for p in MODEL_PARENTS)
     reference_bone_lengths_cm: tuple[float, ...] = field(default=())
@@ -70,6 +75,8 @@ class PipelineSettings:
     def __post_init__(self) -> None:
         if self.fill not in FILL_MODES:
             raise ValueError(f"fill must be one of {FILL_MODES}")
+        if self.blend not in BLEND_MODES:
+            raise ValueError(f"blend must be one of {BLEND_MODES}")
 
 
 def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool_], mode: str) -> npt.NDArray:
@@ -199,14 +206,15 @@ def window_outputs_to_positions(
     n_windows, window = outputs.shape[:2]
     n_frames = len(frames.root)
     scale_cm = body_scale * settings.coordinate_scale_cm
+    mean = settings.blend == "mean"
     relative = np.asarray(outputs, dtype=np.float64).reshape(n_windows, window, -1, 3)
     relative = (relative.reshape(n_windows, -1, 3) @ frames.turns).reshape(relative.shape)  # turn back
     root = frames.root
     if settings.root_track:
         root_windows = relative[:, :, ROOT_JOINT] * scale_cm + frames.centres[:, None]
-        root = blend_windows(root_windows, n_frames, settings.hop)
+        root = blend_windows(root_windows, n_frames, settings.hop, mean)
         relative[:, :, ROOT_JOINT] = 0.0
-    blended = blend_windows(relative.reshape(n_windows, window, -1), n_frames, settings.hop)
+    blended = blend_windows(relative.reshape(n_windows, window, -1), n_frames, settings.hop, mean)
     space = ModelSpace(body_scale=body_scale, coordinate_scale_cm=settings.coordinate_scale_cm)
     return space.from_model(blended, root)
 

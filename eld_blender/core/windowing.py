@@ -53,12 +53,15 @@ def _crossfade_weights(starts: npt.NDArray[np.int64], window: int, n_frames: int
     return weights
 
 
-def blend_windows(windows: npt.NDArray, n_frames: int, hop: int) -> npt.NDArray[np.float64]:
-    """Inverse of :func:`split_windows`: (windows, window, ...) -> (frames, ...)."""
+def blend_windows(windows: npt.NDArray, n_frames: int, hop: int, mean: bool = False) -> npt.NDArray[np.float64]:
+    """Inverse of :func:`split_windows`: (windows, window, ...) -> (frames, ...). With ``mean``, each
+    frame is the plain average of every window over it (SmoothNet's overlapping windows) instead."""
     n_windows, window = windows.shape[:2]
     starts = window_starts(n_frames, window, hop)
     if len(starts) != n_windows:
         raise ValueError(f"{n_windows} windows do not fit {n_frames} frames (window {window}, hop {hop})")
+    if mean:
+        return _mean_of_windows(windows, starts, n_frames)
     weights = _crossfade_weights(starts, window, n_frames)
     tail_shape = windows.shape[2:]
     values = windows.reshape(n_windows, window, -1)
@@ -69,3 +72,16 @@ def blend_windows(windows: npt.NDArray, n_frames: int, hop: int) -> npt.NDArray[
         total[start : start + length] += values[w, :length] * weights[w, :length, None]
         weight_sum[start : start + length] += weights[w, :length]
     return (total / weight_sum[:, None]).reshape((n_frames,) + tail_shape)
+
+
+def _mean_of_windows(windows: npt.NDArray, starts: npt.NDArray[np.int64], n_frames: int) -> npt.NDArray[np.float64]:
+    n_windows, window = windows.shape[:2]
+    values = windows.reshape(n_windows, window, -1)
+    total = np.zeros((n_frames, values.shape[2]))
+    count = np.zeros(n_frames)
+    for k in range(window):  # loops over a window's frames; the starts are distinct, so no index repeats
+        frames = starts + k
+        inside = frames < n_frames  # a short take's padding is dropped
+        total[frames[inside]] += values[inside, k]
+        count[frames[inside]] += 1.0
+    return (total / count[:, None]).reshape((n_frames,) + windows.shape[2:])

@@ -49,3 +49,17 @@ def test_bad_window_settings_are_refused():
         window_starts(100, 60, 120)
     with pytest.raises(ValueError):
         blend_windows(np.zeros((3, WINDOW, 1)), 100, HOP)
+
+
+@pytest.mark.parametrize("n_frames", [1, 20, 32, 33, 500])
+def test_mean_blend_averages_every_window_over_a_frame(cmu_dir, n_frames):
+    """SmoothNet's blend (windows at every frame, outputs averaged): an identity model gives the take
+    back, and each frame is the plain mean of what the windows over it say."""
+    positions, _ = take_model_positions(cmu_dir / "05_02.bvh.gz")
+    take = positions[:n_frames].reshape(n_frames, -1)
+    windows = split_windows(take, 32, 1)
+    np.testing.assert_allclose(blend_windows(windows, n_frames, 1, mean=True), take, rtol=0, atol=1e-12)
+    said = np.random.default_rng(0).normal(size=windows.shape[:2])  # window w says said[w, k] of frame w + k
+    starts = window_starts(n_frames, 32, 1)
+    expected = [np.mean([said[w, f - s] for w, s in enumerate(starts) if s <= f < s + 32]) for f in range(n_frames)]
+    np.testing.assert_allclose(blend_windows(said, n_frames, 1, mean=True), expected, rtol=0, atol=1e-12)

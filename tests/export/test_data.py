@@ -34,3 +34,25 @@ def test_training_windows_are_the_take_as_captured_at_their_rate(cmu_dir):
     short = TrainingTake("09_01", "09", "running/jumping", take_model_positions(cmu_dir / "09_01.bvh")[0])
     window, fps = sample_window(short, 0, 120, Augment(rates=(24.0, 24.0)), np.random.default_rng(0))
     assert window.shape == (120, 22, 3) and fps == pytest.approx(120.0 * 119 / (len(short.positions) - 1))
+
+
+def test_a_window_cut_from_a_longer_clip_has_its_gaps_filled_from_the_whole_clip(cmu_dir):
+    """SmoothNet's training windows (32 frames) come from the middle of 120 corrupted frames: the knee
+    lost over the whole window is filled from the clip's frames either side, as the add-on fills a take,
+    and the target is the clean middle."""
+    from eld_blender.core.jointset import LEFT_KNEE
+    from eld_blender.core.pipeline import PipelineSettings
+    from model_export.data import make_example, reference_bone_lengths
+
+    clean = take_model_positions(cmu_dir / "09_01.bvh")[0][:120]
+    reference = reference_bone_lengths([TrainingTake("09_01", "09", "running/jumping", clean)])
+    settings = PipelineSettings(window=32, hop=22, fill="interpolate", root_track=True, blend="mean")
+    missing = np.zeros(clean.shape[:2], bool)
+    missing[30:90, LEFT_KNEE] = True
+    noisy = np.where(missing[..., None], np.nan, clean)
+    x, y = make_example(clean, noisy, missing, settings, reference, 120.0, first=44)
+    whole, target = make_example(clean[44:76], noisy[44:76], missing[44:76], settings, reference, 120.0)
+    np.testing.assert_allclose(y, target, atol=1e-6)  # the clean middle, in the same frame
+    knee = slice(3 * LEFT_KNEE, 3 * LEFT_KNEE + 3)
+    assert np.linalg.norm(x[:, knee], axis=1).min() > 0.15  # filled from frames 29 and 90, not 0 at the root
+    assert np.abs(whole[:, knee]).max() == 0.0  # the window alone has nothing to fill it from

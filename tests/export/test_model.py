@@ -160,3 +160,25 @@ def test_a_checkpoint_from_before_an_option_was_removed_loads_where_it_used_what
     assert ELDConfig.from_dict(values) == CONFIGS["eld"]
     with pytest.raises(ValueError, match="identity_track"):
         ELDConfig.from_dict({**values, "identity_track": True})
+
+
+def test_smoothnet_is_one_mlp_along_time_shared_by_every_coordinate():
+    """SmoothNet's layers (Linear(T, 512), three residual blocks 512 -> 256 -> 512, Linear(512, T)),
+    and each coordinate's output depends on that coordinate's window alone, by the same function."""
+    model = build(CONFIGS["smoothnet"]).eval()
+    t = model.cfg.window
+    linears = [m for m in model.modules() if isinstance(m, torch.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(t, 512), *[(512, 256), (256, 512)] * 3, (512, t)]
+    slopes = [m.negative_slope for m in model.modules() if isinstance(m, torch.nn.LeakyReLU)]
+    assert slopes == [0.1] + [0.2] * 6 and model.cfg.dropout == 0.5
+    torch.manual_seed(0)
+    x = torch.randn(2, t, 66)
+    with torch.no_grad():
+        out = model(x)
+    moved = x.clone()
+    moved[..., 5] += torch.randn(2, t)  # change one coordinate's window
+    with torch.no_grad():
+        changed = (model(moved) - out).abs().amax(dim=(0, 1))
+        assert changed[5] > 1e-3 and float(changed[torch.arange(66) != 5].max()) == 0.0
+        swapped = x[..., [7, 3]]  # the same function for every coordinate
+        torch.testing.assert_close(model(swapped.repeat(1, 1, 33)), out[..., [7, 3]].repeat(1, 1, 33))

@@ -117,3 +117,41 @@ def test_every_ablation_file_undoes_something_real_of_the_shipped_config():
         assert set(choices) == set(TRAINING["eld"]), name  # no made-up training choice
         assert (cfg, choices) != (CONFIGS["eld"], TRAINING["eld"]), name
         build(cfg)
+
+
+@pytest.mark.parametrize("config", ["eld_paper", "bra", "smoothnet"])
+def test_every_config_smoke_trains_exports_and_cleans_a_take(config, cmu_dir, tmp_path):
+    """The comparators train, export with parity and run through the add-on's loader on a real take;
+    SmoothNet keeps its windows at every frame, averaged, its gaps filled linearly before it."""
+    from eld_blender.core.cmu import take_model_positions
+    from model_export import train
+
+    checkpoint = tmp_path / f"{config}.pt"
+    train.train(train.parse_args(["--smoke", "--config", config, "--data-dir", str(cmu_dir), "--out", str(checkpoint)]))
+    path = tmp_path / f"{config}.onnx"
+    assert export.export(str(checkpoint), str(path)) < 1e-4
+    denoiser = load_model(str(path))
+    assert (
+        denoiser.name == config
+        and denoiser.settings.window == torch.load(checkpoint, weights_only=False)["model_args"]["window"]
+    )
+    positions = take_model_positions(cmu_dir / "02_01.bvh")[0][:300]
+    missing = np.zeros(positions.shape[:2], bool)
+    missing[100:160, 19] = True
+    out = denoiser.denoise(positions, missing, enforce_bone_lengths=False)
+    assert out.shape == positions.shape and np.isfinite(out).all()
+    settings = denoiser.settings
+    if config == "smoothnet":
+        assert (settings.hop, settings.blend, settings.fill, settings.mask_input) == (1, "mean", "interpolate", False)
+    else:
+        assert (settings.hop, settings.blend, settings.fill) == (export.INFERENCE_HOP, "crossfade", "zero")
+
+
+def test_smoothnet_loss_is_l1_on_positions_plus_a_tenth_of_l1_on_accelerations():
+    from model_export.train import smoothnet_loss
+
+    target = torch.zeros(1, 5, 3)
+    pred = target.clone()
+    pred[0, 2, 0] = 1.0  # one coordinate off by 1 in one frame: its second differences 1, -2, 1
+    expected = 1.0 / 15 + 0.1 * (1 + 2 + 1) / 9
+    assert float(smoothnet_loss(pred, target)) == pytest.approx(expected)

@@ -1,0 +1,107 @@
+"""Foot contacts found from the motion, on real CMU walking and running takes."""
+
+import numpy as np
+import pytest
+
+from eld_blender.core.cmu import take_model_positions
+from eld_blender.core.contacts import (
+    FOOT_POINTS,
+    ContactSettings,
+    contact_frames,
+    drop_short_spans,
+    foot_contacts,
+    hysteresis,
+    point_speed_cm_s,
+)
+from eld_blender.core.corruption import add_jitter_cm
+from eld_blender.core.metrics import contact_slides_cm, floor_depths_cm
+from eld_blender.core.protocols import positions_at_rate
+
+
+def _spans(on):
+    edges = np.diff(np.concatenate([[0], on.astype(int), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True))
+
+
+def test_hysteresis_holds_a_span_from_its_start_to_its_stop():
+    start = np.array([0, 1, 0, 0, 0, 0, 1, 0, 0], bool)
+    stop = np.array([0, 0, 0, 1, 0, 0, 0, 0, 1], bool)
+    assert hysteresis(start, stop).astype(int).tolist() == [0, 1, 1, 0, 0, 0, 1, 1, 0]
+    on = np.array([1, 1, 0, 1, 0, 0, 1, 1, 1, 0, 1], bool)
+    assert drop_short_spans(on, 2).astype(int).tolist() == [1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0]
+
+
+def test_a_walk_plants_each_foot_in_turn_and_the_planted_foot_is_still(cmu_dir):
+    """02_01 (a walk, test subject): each foot is planted 40-70% of the take (it starts and ends
+    mid-stride), in steps of 0.5 s or more, one foot always down, and a planted point slides under
+    0.25 cm a frame."""
+    positions, fps = take_model_positions(cmu_dir / "02_01.bvh")
+    feet = foot_contacts(positions, fps)
+    for foot, on in feet.items():
+        spans = _spans(on)
+        assert 0.4 < on.mean() < 0.7 and len(spans) >= 2 and min(b - a for a, b in spans) >= 0.5 * fps, foot
+    assert (feet["left"] | feet["right"]).all()  # walking: one foot is always down
+    points = contact_frames(positions, fps)
+    slides = contact_slides_cm(positions, points, fps)
+    assert np.median(slides) < 0.25
+    ankle = FOOT_POINTS["left"][0]
+    speed = point_speed_cm_s(positions[:, ankle], fps, 0.05)
+    assert np.median(speed[points[ankle]]) < 0.2 * np.median(speed[~points[ankle]])
+
+
+def test_a_running_stance_is_found_though_it_moves_as_fast_as_a_walking_swing(cmu_dir):
+    """02_03 (a run): short stances, a third of the time or less per foot, each found; the limit is
+    the point's own swing speed, not one speed for every motion."""
+    positions, fps = take_model_positions(cmu_dir / "02_03.bvh")
+    feet = foot_contacts(positions, fps)
+    for foot, on in feet.items():
+        spans = _spans(on)
+        assert 0.15 < on.mean() < 0.45 and len(spans) >= 2, foot
+        assert max(b - a for a, b in spans) < 0.5 * fps, foot  # a running stance is brief
+    ankle = FOOT_POINTS["right"][0]
+    stance = point_speed_cm_s(positions[:, ankle], fps, 0.05)[contact_frames(positions, fps)[ankle]]
+    assert np.median(stance) > 30.0  # faster than a walking stance: a fixed 30 cm/s limit would miss it
+
+
+@pytest.mark.parametrize("fps", [120.0, 30.0])
+def test_contacts_survive_the_jitter_left_after_cleaning_and_agree_across_rates(cmu_dir, fps):
+    """0.3 cm of jitter (about what the cleanup leaves) changes the contacts of a walk by under 10%
+    of its contact frames, and the walk at 30 fps has the contacts of every fourth 120 fps frame."""
+    positions, _ = take_model_positions(cmu_dir / "02_01.bvh")
+    reference = foot_contacts(positions, 120.0)
+    take = positions_at_rate(positions, fps)
+    labels = foot_contacts(take, fps)
+    noisy = foot_contacts(add_jitter_cm(take, 0.3, np.random.default_rng(0)), fps)
+    step = int(120 / fps)
+    for foot in labels:
+        assert np.mean(labels[foot] == reference[foot][::step][: len(take)]) > 0.9, foot
+        hits = np.sum(labels[foot] & noisy[foot])
+        assert hits / noisy[foot].sum() > 0.9 and hits / labels[foot].sum() > 0.9, foot
+
+
+def test_a_take_with_feet_that_never_rest_has_no_contacts():
+    frames = np.arange(240) / 120.0
+    positions = np.zeros((240, 22, 3))
+    positions[..., 1] = 100.0 + 20.0 * np.sin(2 * np.pi * frames)[:, None]  # bobbing up and down, always moving
+    assert not any(on.any() for on in foot_contacts(positions, 120.0, ContactSettings(still_floor_cm_s=5.0)).values())
+
+
+def test_skate_and_floor_penetration_measure_slide_and_depth_on_contact_frames(cmu_dir):
+    """A planted point held still slides 0; one sliding 0.5 cm a frame slides 0.5 (away from its
+    span's ends, where the measuring span reaches past the contact); 2 cm into the floor is 2 deep."""
+    positions, fps = take_model_positions(cmu_dir / "02_01.bvh")
+    points = contact_frames(positions, fps)
+    still, sliding = positions.copy(), positions.copy()
+    for j, on in points.items():
+        for a, b in _spans(on):  # loops over spans
+            still[a:b, j] = positions[a, j]
+            sliding[a:b, j] = positions[a, j] + np.array([0.5, 0.0, 0.0]) * np.arange(b - a)[:, None]
+    np.testing.assert_allclose(np.median(contact_slides_cm(still, points, fps)), 0.0, atol=1e-12)
+    assert np.median(contact_slides_cm(sliding, points, fps)) == pytest.approx(0.5)
+    floors = {j: float(np.percentile(positions[:, j, 1], 5)) for j in points}
+    sunk = still.copy()
+    for j in points:
+        sunk[:, j, 1] = floors[j] - 2.0
+    depths = floor_depths_cm(sunk, points, floors)
+    assert len(depths) == sum(on.sum() for on in points.values())
+    np.testing.assert_allclose(depths, 2.0)
