@@ -428,6 +428,7 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
 
 COUNTS = ("frames", "gaps_filled", "spikes_filled", "gaps_found", "spikes_found")
 PER_FRAME = ("mean_correction_cm", "bone_length_error_before_cm", "bone_length_error_after_cm")
+FOOT_KEYS = ("foot_contact_frames", "foot_skate_before_cm", "foot_skate_after_cm")
 
 
 def _aggregate(records: list[dict]) -> dict:
@@ -453,6 +454,8 @@ def _merge(records: list[dict], names: list[str]) -> dict:
         if key in first:
             out[key] = first[key]
     out.update(_aggregate(records))
+    if len(records) == 1:  # foot contacts belong to one body
+        out.update({k: first[k] for k in FOOT_KEYS if k in first})
     if "joints" in first:
         per_name = {n: r["joints"] for n, r in zip(names, records, strict=True)}
         out["joints"] = first["joints"] if len(records) == 1 else per_name

@@ -206,7 +206,20 @@ def summary_line(summary: dict) -> str:
         f"Denoised {summary['frames']} frames of {summary['armature']} at {summary['fps']:.4g} fps in "
         f"{summary['seconds']:.2f} s: {_jitter_words(summary)}mean correction {summary['mean_correction_cm']:.2f} cm, "
         f"max {summary['max_correction_cm']:.2f} cm, "
-        f"{summary['gaps_filled']} gap and {summary['spikes_filled']} spike joint-frames filled{_keys_words(summary)}"
+        f"{summary['gaps_filled']} gap and {summary['spikes_filled']} spike joint-frames filled{_feet_words(summary)}"
+        f"{_keys_words(summary)}"
+    )
+
+
+def _feet_words(summary: dict) -> str:
+    feet = summary.get("foot_contact_frames")
+    if feet is None:
+        return ""
+    if summary.get("foot_skate_after_cm") is None:
+        return "; no foot contacts found"
+    return (
+        f"; feet planted on {feet['left']} and {feet['right']} frames (left, right), foot skate "
+        f"{summary['foot_skate_before_cm']:.2f} -> {summary['foot_skate_after_cm']:.2f} cm a frame"
     )
 
 

@@ -22,9 +22,11 @@ import numpy as np
 import numpy.typing as npt
 
 from .blocks import frame_blocks, map_blocks
+from .contacts import FOOT_POINTS, contact_frames
 from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes, jitter_cm
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
+from .metrics import contact_slides_cm
 from .normalize import bone_lengths, rest_bone_lengths
 from .options import DenoiseOptions
 from .rates import FrameRateError, check_fps
@@ -258,6 +260,23 @@ def _measure(found: _Found, result_world, joint_map, skeleton, fps, share, jitte
         "bone_length_error_after_cm": _bone_length_error(result_world, found.rest_lengths) * cm,
         "cm_per_unit": float(cm),
         "bones": _most_changed(change * cm, joint_map, skeleton.joint_names, first_frame),
+        **_feet(found.world, result_world, joint_map, cm, fps),
+    }
+
+
+def _feet(world_before, world_after, joint_map: ResolvedJointMap, cm: float, fps: float) -> dict:
+    """The foot contacts found on the cleaned take (frames per foot) and the foot skate (cm a frame)
+    on them before and after; nothing where a foot point is not mapped."""
+    points = [j for pair in FOOT_POINTS.values() for j in pair]
+    if not joint_map.mapped[points].all():
+        return {}
+    before, after = (w @ Z_UP_TO_Y_UP.T * cm for w in (world_before, world_after))
+    contacts = contact_frames(after, fps)
+    slides_before, slides_after = (contact_slides_cm(p, contacts, fps) for p in (before, after))
+    return {
+        "foot_contact_frames": {foot: int((contacts[a] | contacts[t]).sum()) for foot, (a, t) in FOOT_POINTS.items()},
+        "foot_skate_before_cm": float(slides_before.mean()) if len(slides_before) else None,
+        "foot_skate_after_cm": float(slides_after.mean()) if len(slides_after) else None,
     }
 
 

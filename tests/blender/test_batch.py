@@ -98,6 +98,9 @@ def _check_report(report, out):
             assert record["jitter_share"] == 0.0 and record["mean_correction_cm"] < 0.05, record
         else:
             assert record["jitter_share"] == 1.0 and 0.2 < record["mean_correction_cm"] < 5.0, record
+        # each foot's planted frames and their skate before and after (CMU takes: feet on the floor)
+        assert min(record["foot_contact_frames"].values()) > 0.1 * record["frames"], record["foot_contact_frames"]
+        assert record["foot_skate_after_cm"] <= record["foot_skate_before_cm"] + 0.01, record
         for key in ("armatures", "fps", "gaps_filled", "spikes_filled", "max_correction_cm",
                     "bone_length_error_before_cm", "bone_length_error_after_cm"):  # fmt: skip
             assert key in record, key

@@ -44,6 +44,11 @@ def test_a_jittered_take_at_a_low_rate_is_cleaned_at_its_rate(blender, cmu_dir, 
     assert abs(ours - theirs) <= 0.01 * theirs
     summary = _summary(obj)
     assert summary["fps"] == pytest.approx(fps) and summary["jitter_share"] == 1.0
+    # the summary counts the planted frames of each foot (a boxer punching in place: nearly all) and their skate
+    feet = summary["foot_contact_frames"]
+    assert all(0.9 * len(frames) < feet[foot] <= len(frames) for foot in ("left", "right")), feet
+    assert summary["foot_skate_after_cm"] < summary["foot_skate_before_cm"]
+    assert f"feet planted on {feet['left']} and {feet['right']} frames" in addon_summary_line(obj)
 
 
 @pytest.mark.parametrize("fps", [24, 30, 120])

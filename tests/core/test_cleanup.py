@@ -135,3 +135,16 @@ def test_a_rate_outside_the_range_is_refused(noisy_take, fps):
     skeleton, rot, trans, resolved, _ = noisy_take
     with pytest.raises(CleanupError, match="supports 23.976 to 240 fps"):
         clean_take(skeleton, rot, trans, resolved, IdentityModel(), fps=fps)
+
+
+def test_the_summary_counts_the_planted_frames_of_each_foot_and_their_skate(noisy_take):
+    """02_01 (a walk) with 1 cm of jitter: both feet planted on 40-70% of the frames, found on the
+    cleaned take, and the cleanup does not make them slide more than the noisy take did."""
+    skeleton, rot, trans, resolved, truth = noisy_take
+    s = clean_take(skeleton, rot, trans, resolved, load_model("eld"), root_matrix=Y_UP_TO_Z_UP).summary
+    for foot in ("left", "right"):
+        assert 0.4 * len(truth) < s["foot_contact_frames"][foot] < 0.7 * len(truth), s["foot_contact_frames"]
+    assert s["foot_skate_after_cm"] < s["foot_skate_before_cm"] < 0.5, s
+    no_toe = JointMap({k: v for k, v in CMU_BVH_JOINT_MAP.points.items() if k != "lFoot_end"})
+    unmapped = no_toe.resolve(skeleton.joint_names)  # a rig without a left toe: no feet in the summary
+    assert "foot_contact_frames" not in clean_take(skeleton, rot, trans, unmapped, load_model("eld")).summary
