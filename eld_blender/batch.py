@@ -286,13 +286,13 @@ def _written_atomically(target: Path):
         partial.unlink(missing_ok=True)
 
 
-def _plot(target: Path, original_positions, cleaned_positions) -> None:
+def _plot(target: Path, original_positions, cleaned_positions, fps: float) -> None:
     """The before/after picture of a cleanup (joint positions, Z up) beside its output."""
     from .core.cleanup import Z_UP_TO_Y_UP
     from .plots import before_after_png
 
     before, after = original_positions @ Z_UP_TO_Y_UP.T, cleaned_positions @ Z_UP_TO_Y_UP.T
-    before_after_png(before, after, target.with_suffix(target.suffix + ".png"))
+    before_after_png(before, after, target.with_suffix(target.suffix + ".png"), fps)
 
 
 #: Peak memory of a BVH file's cleanup per byte of the file (benchmarks/batch_memory.py), with a margin
@@ -356,7 +356,7 @@ def process_bvh(path: Path, target: Path, options: Options) -> dict:
     motion.channels[first - 1 : last] = motion_from_pose(part, result.rotations, result.translations).channels
     summary = result.summary
     summary.pop("seconds", None)
-    plotted = (result.original_positions, result.cleaned_positions) if options.plots else None
+    plotted = (result.original_positions, result.cleaned_positions, summary["fps"]) if options.plots else None
     del result, part  # what the cleanup held goes before the output is written
     with _written_atomically(target) as partial:
         write_bvh(motion, partial)
@@ -422,7 +422,7 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
         with _written_atomically(target) as partial:
             (blender_io.save_blend_copy if suffix == ".blend" else blender_io.export_fbx)(partial)
         if options.plots:  # the first armature's
-            _plot(target, results[0].original_positions, results[0].cleaned_positions)
+            _plot(target, results[0].original_positions, results[0].cleaned_positions, records[0]["fps"])
     return _merge(records, [o.name for o in armatures])
 
 

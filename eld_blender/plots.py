@@ -2,7 +2,9 @@
 
 Three bands, one per joint (left wrist, left knee, head): the joint's height over the take before
 (the overlay's ghost colour) and after the cleanup (the cleaned colour), each band scaled to its
-own range. Drawn offscreen with Blender's GPU module (headless it is started by a tiny render
+own range. Then per foot two more: its ankle's height and its slide over the floor (cm a frame,
+measured as the summary's foot skate), with the frames the foot is planted (found on the cleaned
+take) shaded. Drawn offscreen with Blender's GPU module (headless it is started by a tiny render
 first) and saved as PNG: the batch needs no plotting library Blender does not bundle.
 """
 
@@ -12,6 +14,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
+from .core.contacts import CONTACTS, FOOT_POINTS, contact_frames, point_speed_cm_s
 from .core.jointset import MODEL_JOINTS
 from .overlay import Curve, draw_curves
 
@@ -21,32 +24,64 @@ GHOST = (1.0, 0.55, 0.1, 0.8)
 CLEANED = (0.1, 0.35, 0.9, 1.0)
 JOINTS = ("lHand", "lShin", "head")
 BAND = (1000, 180)  # pixels per band
+PLANTED = (0.85, 0.95, 0.85, 1.0)  # the background of the frames a foot is planted
+WHITE = (1.0, 1.0, 1.0, 1.0)
 
 
 def band_curves(before: npt.NDArray, after: npt.NDArray, joint: str):
     """The two curves of one band and the view rectangle that shows them (frame, height in cm)."""
     j = MODEL_JOINTS.index(joint)
+    return value_curves(before[:, j, 1], after[:, j, 1])
+
+
+def value_curves(before: npt.NDArray, after: npt.NDArray):
+    """Two (frames,) series as the before and after curves of a band, and its view rectangle."""
     frames = np.arange(len(before), dtype=np.float64)
-    heights = np.concatenate([before[:, j, 1], after[:, j, 1]])
-    heights = heights[np.isfinite(heights)]
-    low, high = (float(heights.min()), float(heights.max())) if heights.size else (0.0, 1.0)
+    values = np.concatenate([before, after])
+    values = values[np.isfinite(values)]
+    low, high = (float(values.min()), float(values.max())) if values.size else (0.0, 1.0)
     margin = 0.08 * max(high - low, 1e-3)
     view = (0.0, low - margin, float(max(len(before) - 1, 1)), high + margin)
     curves = [
-        Curve(np.stack([frames, before[:, j, 1]], axis=-1), GHOST, 1.5),
-        Curve(np.stack([frames, after[:, j, 1]], axis=-1), CLEANED, 2.0),
+        Curve(np.stack([frames, before], axis=-1), GHOST, 1.5),
+        Curve(np.stack([frames, after], axis=-1), CLEANED, 2.0),
     ]
     return curves, view
 
 
-def before_after_png(before: npt.NDArray, after: npt.NDArray, path) -> None:
-    """(frames, 22, 3) Y-up model joints before and after -> a PNG of three bands."""
+def shade_frames(pixels: npt.NDArray, frames_on: npt.NDArray[np.bool_], colour=PLANTED) -> npt.NDArray:
+    """The band's background behind the frames in ``frames_on`` (the band spans every frame) shaded."""
+    width = pixels.shape[1]
+    frame_of_column = np.round(np.arange(width) / max(width - 1, 1) * (len(frames_on) - 1)).astype(int)
+    background = np.all(pixels == WHITE, axis=-1) & frames_on[frame_of_column][None, :]
+    pixels[background] = colour
+    return pixels
+
+
+def feet_bands(before: npt.NDArray, after: npt.NDArray, fps: float) -> list[npt.NDArray]:
+    """Per foot: its ankle's height and its slide (cm a frame), the planted frames shaded."""
+    contacts = contact_frames(after, fps)
     bands = []
-    for joint in JOINTS:
-        curves, view = band_curves(np.asarray(before), np.asarray(after), joint)
-        pixels = render_pixels(curves, view, BAND, background=(1.0, 1.0, 1.0, 1.0))
+    for ankle, toe in FOOT_POINTS.values():
+        planted = contacts[ankle] | contacts[toe]
+        slides = [
+            point_speed_cm_s(p[:, ankle], fps, CONTACTS.speed_span_s, horizontal=True) / fps for p in (before, after)
+        ]
+        for curves, view in (value_curves(before[:, ankle, 1], after[:, ankle, 1]), value_curves(*slides)):
+            bands.append(shade_frames(render_pixels(curves, view, BAND, background=WHITE), planted))
+    return bands
+
+
+def before_after_png(before: npt.NDArray, after: npt.NDArray, path, fps: float | None = None) -> None:
+    """(frames, 22, 3) Y-up model joints before and after -> a PNG of three bands, and with ``fps``
+    (where both feet are mapped) four more for the feet."""
+    before, after = np.asarray(before), np.asarray(after)
+    bands = [render_pixels(*band_curves(before, after, joint), BAND, background=WHITE) for joint in JOINTS]
+    feet = [j for pair in FOOT_POINTS.values() for j in pair]
+    if fps is not None and np.isfinite(after[:, feet]).all():
+        bands += feet_bands(before, after, fps)
+    for pixels in bands:
         pixels[:2] = (0.7, 0.7, 0.7, 1.0)  # a thin rule between bands
-        bands.append(pixels)
     save_png(np.concatenate(bands[::-1], axis=0), path)  # image rows start at the bottom
 
 

@@ -16,6 +16,7 @@ import pytest
 from eld_blender.core.bvh import read_bvh, write_bvh
 from eld_blender.core.jointset import motion_model_positions
 from eld_blender.core.protocols import PROTOCOLS, rigged_case
+from eld_blender.plots import PLANTED
 
 from .takes import BUNDLED, REPO, import_bvh, keys_snapshot
 
@@ -226,7 +227,10 @@ def test_plots_draw_a_before_after_picture_per_file_with_the_overlay_code(librar
         # a clean take changes little, so the cleaned curve covers most of the original: both are
         # there in thousands of pixels, not in a few stray ones
         assert ghost.sum() > 1000 and cleaned.sum() > 2000, (ghost.sum(), cleaned.sum())
-        assert (width, height) == (1000, 540)  # three bands
+        assert (width, height) == (1000, 7 * 180)  # three joints, and a height and a slide band per foot
+        planted = np.all(np.abs(pixels[..., :3] - np.array(PLANTED[:3])) < 0.02, axis=-1)
+        feet = planted[: 4 * 180]  # the feet's bands, at the bottom of the image (its rows start there)
+        assert feet.mean() > 0.2 and not planted[4 * 180 :].any(), (feet.mean(), planted[4 * 180 :].sum())
 
 
 def test_an_output_folder_that_would_overwrite_inputs_is_refused(library, tmp_path):
