@@ -197,9 +197,7 @@ class Cell:
 
     def _add_feet(self, estimate, truth, fps, glitches) -> None:
         """Foot skate and floor penetration of ``estimate`` on the clean take's scored contact frames."""
-        contacts = contact_frames(truth, fps)
-        if glitches is not None:
-            contacts = {j: on & ~glitches for j, on in contacts.items()}
+        contacts = contact_frames(unglitched(truth, glitches), fps)
         slides = contact_slides_cm(estimate, contacts, fps)
         self.slide += float(slides.sum())
         self.true_slide += float(contact_slides_cm(truth, contacts, fps).sum())
@@ -229,16 +227,23 @@ class Cell:
         )
 
 
+def unglitched(truth, glitches):
+    """The clean take with its capture-glitch frames NaN: no contact is found on or beside them (a
+    speed across them is not measured), and its floor and swing speed are those of the rest."""
+    return truth if glitches is None else np.where(glitches[:, None, None], np.nan, truth)
+
+
 class ContactScore:
-    """Foot contacts found on a cleaned take against those of its clean take, per foot, over takes."""
+    """Foot contacts found on a cleaned take against those of its clean take, per foot, over takes,
+    on the frames whose reference is no capture glitch."""
 
     def __init__(self):
         self.counts = {foot: np.zeros(3) for foot in FOOT_POINTS}  # true, false and missed contact frames
 
-    def add(self, truth, estimate, fps) -> None:
-        labelled, detected = foot_contacts(truth, fps), foot_contacts(estimate, fps)
+    def add(self, truth, estimate, fps, glitches) -> None:
+        labelled, detected = foot_contacts(unglitched(truth, glitches), fps), foot_contacts(estimate, fps)
         for foot, counts in self.counts.items():
-            on, seen = labelled[foot], detected[foot]
+            on, seen = labelled[foot], detected[foot] & ~glitches
             counts += [np.sum(on & seen), np.sum(~on & seen), np.sum(on & ~seen)]
 
     def record(self) -> dict:
@@ -296,7 +301,9 @@ def evaluate_rate(
                 cleaned_once[name] = estimates["eld"]
             if protocol.name in CONTACT_PROTOCOLS and "eld" in estimates:
                 for group in (motion_type, "all"):
-                    found.setdefault((protocol.name, group), ContactScore()).add(truth, estimates["eld"], fps)
+                    found.setdefault((protocol.name, group), ContactScore()).add(
+                        truth, estimates["eld"], fps, glitches[name]
+                    )
             if figure is not None and not figure and protocol.name == "gap120" and motion_type == "walking":
                 figure.append((name, truth, noisy, estimates))
         print(f"  {rate_key(fps)} fps {protocol.name}: {time.time() - start:.1f} s", flush=True)

@@ -41,7 +41,8 @@ def load_checkpoint(path: str) -> tuple[torch.nn.Module, dict]:
 def metadata(checkpoint: dict, model_name: str) -> dict[str, str]:
     pipeline = dict(checkpoint["pipeline"])
     if pipeline.get("blend", "crossfade") == "crossfade":  # SmoothNet keeps its windows at every frame
-        pipeline["hop"] = INFERENCE_HOP
+        pipeline["hop"] = min(INFERENCE_HOP, pipeline["window"])
+        pipeline.pop("blend", None)  # the default: a model an add-on from before blend modes still loads
     history = checkpoint.get("history", [])
     best = checkpoint["training"].get("best_epoch")
     return {
@@ -60,6 +61,9 @@ def metadata(checkpoint: dict, model_name: str) -> dict[str, str]:
         "eld.training": json.dumps({k: v for k, v in checkpoint["training"].items() if k != "data_dir"}),
         "eld.val_rmse_cm": str(next((h["val_rmse_cm"] for h in history if h["epoch"] == best), "")),
         "eld.epoch_seconds": json.dumps([round(float(h["seconds"]), 2) for h in history]),
+        # optimiser steps and the last epoch's validation loss (checkpoints from before steps were kept: "")
+        "eld.steps": str(sum(h["steps"] for h in history)) if all("steps" in h for h in history) else "",
+        "eld.final_val_loss": str(history[-1]["val_loss"]) if history else "",
     }
 
 

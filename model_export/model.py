@@ -125,7 +125,7 @@ CONFIGS: dict[str, ELDConfig] = {
         mix_gain=10.0,
     ),
     "bra": ELDConfig(arch="bra", mask_input=False, residual=False),
-    # window and sizes chosen on the validation subjects (docs/RESULTS.md, "SmoothNet")
+    # the window chosen on the validation subjects; R and the blocks are the released checkpoints' (docs/RESULTS.md)
     "smoothnet": ELDConfig(arch="smoothnet", window=64, dropout=0.5),
 }
 

@@ -111,7 +111,7 @@ def _table(idx: dict, types: list[str], metric: str, title: str, prots: list[str
         for t in types:
             for p in prots:
                 r = idx.get((p, t, m))
-                row.append(_fmt(None if r is None else r[metric]))
+                row.append(_fmt(None if r is None else r.get(metric)))  # results from before a metric: -
         if any(c != "-" for c in row):
             out.append(f"| {m} | " + " | ".join(row) + " |")
     return out + [""]
@@ -119,6 +119,8 @@ def _table(idx: dict, types: list[str], metric: str, title: str, prots: list[str
 
 def _feet(idx: dict, types: list[str], prots: list[str]) -> list[str]:
     """Foot skate and floor penetration on the clean take's contact frames, with the clean take's own skate."""
+    if not any("foot_skate_cm" in r for r in idx.values()):  # results from before the feet were measured
+        return []
     lines = []
     for metric, title in (
         ("foot_skate_cm", "Foot skate: slide per contact frame (cm), on the clean take's foot contacts"),
@@ -131,8 +133,9 @@ def _feet(idx: dict, types: list[str], prots: list[str]) -> list[str]:
         lines += table
     intro = (
         "Contacts: `eld_blender/core/contacts.py` on the clean take (a foot point near its floor and still "
-        "against its own swing speed); the slide is measured across 0.1 s, so frame-to-frame noise does not "
-        "count as sliding."
+        "against its own swing speed); the slide is measured across the whole frames nearest 50 ms either side "
+        "(0.1 s at 120 and 60 fps), so frame-to-frame noise does not count as sliding. In cm a frame: "
+        "across rates, compare it times the rate (cm/s)."
     )
     return [lines[0], "", intro, *lines[1:]]
 

@@ -122,7 +122,7 @@ TRAINING = {
         loss="smoothnet",
         amsgrad=True,
         lr_decay=0.95,
-        context=120,  # a 32-frame window's gaps are filled from the frames around it, as in a take
+        context=120,  # a 64-frame window's gaps are filled from the 28 frames either side, as in a take
     ),
 }
 POSITION_WEIGHT, BONE_WEIGHT = 0.98, 0.02  # paper, eq. 4
@@ -246,7 +246,7 @@ def _data(args: argparse.Namespace, cfg: ELDConfig, choices: dict):
         root_track=choices["root_track"],
         rate_input=cfg.rate_input,
         # SmoothNet's windows start at every frame and are averaged; the others cross-fade (export.INFERENCE_HOP)
-        hop=1 if cfg.arch == "smoothnet" else PipelineSettings.hop,
+        hop=1 if cfg.arch == "smoothnet" else min(PipelineSettings.hop, cfg.window),
         blend="mean" if cfg.arch == "smoothnet" else "crossfade",
         reference_bone_lengths_cm=tuple(float(v) for v in reference),
     )
@@ -323,7 +323,12 @@ def train(args: argparse.Namespace) -> dict:
         val_loss, val_rmse = evaluate_loss(model, val_takes, settings, reference, 120, parents, choices)
         history.append(
             dict(
-                epoch=epoch, train_loss=float(np.mean(losses)), val_loss=val_loss, val_rmse_cm=val_rmse, seconds=seconds
+                epoch=epoch,
+                steps=len(losses),
+                train_loss=float(np.mean(losses)),
+                val_loss=val_loss,
+                val_rmse_cm=val_rmse,
+                seconds=seconds,
             )
         )
         print(

@@ -91,12 +91,15 @@ def point_contacts(track: npt.NDArray, fps: float, settings: ContactSettings = C
         return np.zeros(len(track), dtype=bool)
     height = track[:, UP] - point_floor_cm(track, settings)
     speed = point_speed_cm_s(track, fps, settings.speed_span_s)
-    swing = np.percentile(speed[np.isfinite(speed)], settings.swing_percentile)
+    measured = np.isfinite(speed)  # a speed needs the frames either side
+    if measured.sum() < 2:
+        return np.zeros(len(track), dtype=bool)
+    swing = np.percentile(speed[measured], settings.swing_percentile)
     still_on = max(settings.still_floor_cm_s, settings.still_on * swing)
     still_off = max(2.0 * settings.still_floor_cm_s, settings.still_off * swing)
-    with np.errstate(invalid="ignore"):  # NaN (a missing frame) is neither near nor still
+    with np.errstate(invalid="ignore"):  # NaN (a missing frame, or one beside it) is neither near nor still
         start = (height < settings.height_on_cm) & (speed < still_on)
-        stop = ~finite | (height > settings.height_off_cm) | (speed > still_off)
+        stop = ~finite | ~measured | (height > settings.height_off_cm) | (speed > still_off)
     on = hysteresis(start & ~stop, stop)
     return drop_short_spans(on, max(1, int(round(settings.min_span_s * fps))))
 

@@ -202,7 +202,7 @@ def window_outputs_to_positions(
     settings: PipelineSettings,
     body_scale: float = 1.0,
 ) -> npt.NDArray[np.float64]:
-    """Model outputs back to world positions (frames, joints, 3) in cm, windows cross-faded."""
+    """Model outputs back to world positions (frames, joints, 3) in cm, windows cross-faded (or averaged)."""
     n_windows, window = outputs.shape[:2]
     n_frames = len(frames.root)
     scale_cm = body_scale * settings.coordinate_scale_cm

@@ -6,11 +6,11 @@ import pytest
 from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.contacts import (
     FOOT_POINTS,
-    ContactSettings,
     contact_frames,
     drop_short_spans,
     foot_contacts,
     hysteresis,
+    point_contacts,
     point_speed_cm_s,
 )
 from eld_blender.core.corruption import add_jitter_cm
@@ -27,6 +27,8 @@ def test_hysteresis_holds_a_span_from_its_start_to_its_stop():
     start = np.array([0, 1, 0, 0, 0, 0, 1, 0, 0], bool)
     stop = np.array([0, 0, 0, 1, 0, 0, 0, 0, 1], bool)
     assert hysteresis(start, stop).astype(int).tolist() == [0, 1, 1, 0, 0, 0, 1, 1, 0]
+    both = np.array([1, 1, 0, 0], bool), np.array([0, 1, 0, 0], bool)  # where both hold: off, and it stays off
+    assert hysteresis(*both).astype(int).tolist() == [1, 0, 0, 0]
     on = np.array([1, 1, 0, 1, 0, 0, 1, 1, 1, 0, 1], bool)
     assert drop_short_spans(on, 2).astype(int).tolist() == [1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0]
 
@@ -79,11 +81,15 @@ def test_contacts_survive_the_jitter_left_after_cleaning_and_agree_across_rates(
         assert hits / noisy[foot].sum() > 0.9 and hits / labels[foot].sum() > 0.9, foot
 
 
-def test_a_take_with_feet_that_never_rest_has_no_contacts():
-    frames = np.arange(240) / 120.0
+def test_feet_that_never_rest_have_no_contacts_and_a_mostly_missing_track_none_either():
+    """Feet sliding on the floor at 1 m/s never rest (their swing speed is their speed, and never
+    below 20 cm/s); a track seen on two frames apart has no speed to measure."""
     positions = np.zeros((240, 22, 3))
-    positions[..., 1] = 100.0 + 20.0 * np.sin(2 * np.pi * frames)[:, None]  # bobbing up and down, always moving
-    assert not any(on.any() for on in foot_contacts(positions, 120.0, ContactSettings(still_floor_cm_s=5.0)).values())
+    positions[..., 0] = 100.0 * np.arange(240)[:, None] / 120.0
+    assert not any(on.any() for on in foot_contacts(positions, 120.0).values())
+    sparse = np.full((100, 3), np.nan)
+    sparse[[10, 60]] = 0.0
+    assert not point_contacts(sparse, 120.0).any()
 
 
 def test_skate_and_floor_penetration_measure_slide_and_depth_on_contact_frames(cmu_dir):

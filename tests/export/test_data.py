@@ -37,7 +37,7 @@ def test_training_windows_are_the_take_as_captured_at_their_rate(cmu_dir):
 
 
 def test_a_window_cut_from_a_longer_clip_has_its_gaps_filled_from_the_whole_clip(cmu_dir):
-    """SmoothNet's training windows (32 frames) come from the middle of 120 corrupted frames: the knee
+    """SmoothNet's training windows come from the middle of 120 corrupted frames (here 32 of them): the knee
     lost over the whole window is filled from the clip's frames either side, as the add-on fills a take,
     and the target is the clean middle."""
     from eld_blender.core.jointset import LEFT_KNEE
@@ -56,3 +56,6 @@ def test_a_window_cut_from_a_longer_clip_has_its_gaps_filled_from_the_whole_clip
     knee = slice(3 * LEFT_KNEE, 3 * LEFT_KNEE + 3)
     assert np.linalg.norm(x[:, knee], axis=1).min() > 0.15  # filled from frames 29 and 90, not 0 at the root
     assert np.abs(whole[:, knee]).max() == 0.0  # the window alone has nothing to fill it from
+    others = np.ones(x.shape[1], bool)
+    others[knee] = False
+    np.testing.assert_allclose(x[:, others], whole[:, others], atol=1e-6)  # the same window, the knee aside

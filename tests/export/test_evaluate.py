@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from eld_blender.core.cmu import take_model_positions
+from eld_blender.core.contacts import foot_contacts
 from model_export import evaluate
 
 FIELDS = {
@@ -98,3 +99,63 @@ def test_a_take_that_is_all_glitch_scores_nothing(cmu_dir):
     record = cell.record()
     assert record["rmse_cm"] is None and record["accel_error"] is None and record["peak_speed_ratio"] is None
     assert record["rmse_every_frame_cm"] == 1.0 and record["glitch_frames"] == len(truth)
+
+
+def test_foot_scores_count_contacts_skate_and_depth_on_the_scored_frames(cmu_dir):
+    """A walk against itself: every contact found (precision and recall 1), the skate its own; a
+    cleanup that sinks it 20 cm is 20 cm below the floor less each point's height above it. On 05_05
+    the leg spin's frames are neither labelled nor counted."""
+    truth, fps = take_model_positions(cmu_dir / "02_01.bvh")
+    score = evaluate.ContactScore()
+    score.add(truth, truth, fps, np.zeros(len(truth), bool))
+    record = score.record()
+    assert all(record[f"{foot}_{m}"] == 1.0 for foot in ("left", "right") for m in ("precision", "recall"))
+    assert 0.4 * len(truth) < record["left_contact_frames"] < 0.7 * len(truth)
+    cell = evaluate.Cell()
+    cell.add(truth - np.array([0.0, 20.0, 0.0]), truth, np.zeros(truth.shape[:2], bool), fps)
+    out = cell.record()
+    assert out["foot_skate_cm"] == pytest.approx(out["reference_skate_cm"]) and out["foot_skate_cm"] < 0.25
+    assert 12.0 < out["floor_penetration_cm"] < 20.0  # planted points are 0-13 cm above their floor
+    itself = evaluate.Cell()
+    itself.add(truth, truth, np.zeros(truth.shape[:2], bool), fps)
+    assert itself.record()["floor_penetration_cm"] < 0.2
+    dance, fps = take_model_positions(cmu_dir / "05_05.bvh.gz")
+    glitches = evaluate.reference_glitches(dance, fps)
+    labelled = foot_contacts(evaluate.unglitched(dance, glitches), fps)
+    assert glitches.any() and not any(on[glitches].any() for on in labelled.values())
+    score = evaluate.ContactScore()
+    score.add(dance, dance, fps, glitches)
+    hits, false, _missed = score.counts["right"]
+    assert hits + false <= (~glitches).sum() and hits == labelled["right"].sum() - _missed
+
+
+def test_the_report_holds_eld_against_every_peer_and_scores_the_contacts():
+    from model_export import report
+
+    def rec(protocol, motion, method, rmse, masked=None):
+        return dict(
+            protocol=protocol, motion_type=motion, method=method, rmse_cm=rmse, masked_rmse_cm=masked, fps=120.0
+        )
+
+    records = [
+        rec("jitter1cm", "all", "eld", 0.30),
+        rec("jitter1cm", "all", "smoothnet", 0.28),
+        rec("jitter1cm", "all", "bra", 5.0),
+        rec("gap30", "all", "eld", 0.7, 2.0),
+        rec("gap30", "all", "smoothnet", 0.9, 2.6),
+        rec("gap30", "all", "kinematic", 0.8, 1.8),
+    ]
+    lines = report._against_peers(report._index(records), [], ["jitter1cm", "gap30"])
+    text = "\n".join(lines)
+    assert "| metric | bra | smoothnet | kinematic | eld |" in text  # the peers evaluated, and the kinematic fill
+    assert "| jitter1cm | all | rmse | 5.00 | 0.28 | - | 0.30 | 1.07 | no |" in text
+    assert "| gap30 | all | rmse | - | 0.90 | 0.80 | 0.70 | 0.87 | yes |" in text
+    assert "| gap30 | all | masked | - | 2.60 | 1.80 | 2.00 | 1.11 | no |" in text
+    assert "`eld` beats every other model in 1 of 3 cells." in text
+    found = dict(protocol="contacts_snr20", fps=30.0, motion_type="walking", method="eld", left_precision=0.99,
+                 left_recall=0.95, right_precision=0.97, right_recall=0.89, left_contact_frames=10,
+                 right_contact_frames=12)  # fmt: skip
+    section = report.contacts_section([found, dict(found, motion_type="dancing")])
+    assert "| 30 fps | snr20 | walking | 0.990 / 0.950 | 0.970 / 0.890 | 10, 12 | no |" in section
+    assert "| 30 fps | snr20 | dancing | 0.990 / 0.950 | 0.970 / 0.890 | 10, 12 | - |" in section
+    assert report.at_source_rate([found]) == [] and report._feet(report._index(records), ["all"], ["gap30"]) == []

@@ -33,6 +33,7 @@ def test_export_parity_and_metadata(smoke_checkpoint, tmp_path):
     assert json.loads(meta["eld.joint_names"]) == list(MODEL_JOINTS)
     assert meta["eld.window"] == "120" and meta["eld.name"] == "smoke"
     assert json.loads(meta["eld.subjects"])["test"] == ["02", "05"]
+    assert int(meta["eld.steps"]) == 3 and float(meta["eld.final_val_loss"]) > 0  # the smoke run's 3 steps
     seconds = json.loads(meta["eld.epoch_seconds"])  # RESULTS.md's training-time table reads these
     assert len(seconds) == len(torch.load(smoke_checkpoint, weights_only=False)["history"]) and min(seconds) > 0
     # the smoke run trains the default: gaps filled along the chain of parents
