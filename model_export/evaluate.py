@@ -67,6 +67,10 @@ DEFAULT_MODELS = (
     shipped_model_path("eld"),
 )
 WRISTS = [MODEL_JOINTS.index("rHand"), MODEL_JOINTS.index("lHand")]
+#: Fast motion kept (issue 19): per wrist and ankle, the 99.5th percentile of its frame-to-frame speed,
+#: cleaned over clean, averaged over the four joints and then over takes
+PEAK_JOINTS = [*WRISTS, MODEL_JOINTS.index("rFoot"), MODEL_JOINTS.index("lFoot")]
+PEAK_PERCENTILE = 99.5
 FAST_TYPES = ("boxing", "martial")
 #: A reference joint faster than this is a capture glitch, not motion: above every joint of the takes
 #: outside the dance set, below the dance takes' leg spins (docs/RESULTS.md, "Frames whose reference
@@ -157,6 +161,12 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models, kind: str):
     return out
 
 
+def _high_speeds(positions, step) -> np.ndarray:
+    """(PEAK_JOINTS,) each joint's PEAK_PERCENTILE frame-to-frame speed over the pairs of frames ``step`` keeps."""
+    speeds = np.linalg.norm(np.diff(positions[:, PEAK_JOINTS], axis=0)[step], axis=-1)
+    return np.percentile(speeds, PEAK_PERCENTILE, axis=0)
+
+
 class Cell:
     """Accumulates one (protocol, motion type, method) cell over takes, on the scored frames (those
     whose reference is no capture glitch); the RMSE over every frame is kept beside. A metric with
@@ -165,7 +175,7 @@ class Cell:
     def __init__(self):
         self.sq = self.n = self.msq = self.mn = self.sq_all = self.n_all = 0.0
         self.ble = self.mpjpe = self.accel = self.frames = self.acc_frames = self.all_frames = 0.0
-        self.speed_ratios = []
+        self.speed_ratios, self.p995_ratios = [], []
         self.slide = self.slides = self.true_slide = self.depth = self.depths = 0.0
 
     def add(self, estimate, truth, missing, fps, glitches=None):
@@ -194,6 +204,7 @@ class Cell:
         if step.any():
             peak = lambda p: np.max(np.linalg.norm(np.diff(p[:, WRISTS], axis=0)[step], axis=-1))  # noqa: E731
             self.speed_ratios.append(float(peak(estimate) / peak(truth)))
+            self.p995_ratios.append(float(np.mean(_high_speeds(estimate, step) / _high_speeds(truth, step))))
 
     def _add_feet(self, estimate, truth, fps, glitches) -> None:
         """Foot skate and floor penetration of ``estimate`` on the clean take's scored contact frames."""
@@ -217,6 +228,7 @@ class Cell:
             mpjpe_cm=ratio(self.mpjpe, self.frames),
             accel_error=ratio(self.accel, self.acc_frames),
             peak_speed_ratio=float(np.mean(self.speed_ratios)) if self.speed_ratios else None,
+            peak_speed_p995_ratio=float(np.mean(self.p995_ratios)) if self.p995_ratios else None,
             foot_skate_cm=ratio(self.slide, self.slides),
             reference_skate_cm=ratio(self.true_slide, self.slides),
             floor_penetration_cm=ratio(self.depth, self.depths),

@@ -278,6 +278,26 @@ def _fast_motion(idx: dict) -> list[str]:
     return lines + [""]
 
 
+def _fast_motion_p995(idx: dict, types: list[str]) -> list[str]:
+    """Issue 19's measure, beside the older peak-wrist table: per wrist and ankle the 99.5th percentile speed."""
+    methods = ["noisy", *CLASSICAL[:3], *LEARNED]
+    lines = [
+        "## Fast motion kept, every motion type: 99.5th-percentile wrist and ankle speed, cleaned / clean",
+        "",
+        "Per joint (both wrists and ankles) the 99.5th percentile of its frame-to-frame speed in the cleaned take "
+        "over the clean take's, averaged over the four joints and then over takes. The table above is the older "
+        "measure (the fastest wrist frame), kept beside it: one frame of a clean take's own noise sets that one.",
+        "",
+        "| protocol | motion | " + " | ".join(methods) + " |",
+        "|---|---|" + "---|" * len(methods),
+    ]
+    for p in ("snr20", "jitter1cm"):
+        for t in types:
+            row = [_fmt(idx.get((p, t, m), {}).get("peak_speed_p995_ratio"), 3) for m in methods]
+            lines.append(f"| {p} | {t} | " + " | ".join(row) + " |")
+    return lines + [""]
+
+
 def _training_time(checkpoints: dict[str, dict]) -> list[str]:
     lines = [
         "## Training time per epoch (this 2-core CPU) beside the paper's Table 5 (an RTX 3070)",
@@ -327,6 +347,8 @@ def report_tables(records: list[dict], checkpoints: dict[str, dict]) -> str:
         lines += _every_frame(idx, types, protocols, real, glitches, total)
     if any(r["motion_type"] == "boxing" and r["protocol"] in ("snr20", "jitter1cm") for r in records):
         lines += _fast_motion(idx)
+    if any("peak_speed_p995_ratio" in r for r in records):
+        lines += _fast_motion_p995(idx, types)
     if checkpoints:
         lines += _training_time(checkpoints)
     return "\n".join(lines) + "\n"

@@ -159,3 +159,21 @@ def test_the_report_holds_eld_against_every_peer_and_scores_the_contacts():
     assert "| 30 fps | snr20 | walking | 0.990 / 0.950 | 0.970 / 0.890 | 10, 12 | no |" in section
     assert "| 30 fps | snr20 | dancing | 0.990 / 0.950 | 0.970 / 0.890 | 10, 12 | - |" in section
     assert report.at_source_rate([found]) == [] and report._feet(report._index(records), ["all"], ["gap30"]) == []
+
+
+def test_fast_motion_kept_is_the_high_percentile_wrist_and_ankle_speed(cmu_dir):
+    """A boxing take against itself keeps all of its fast motion (1.0); smoothed over 10 frames it
+    keeps less of it, and the measure is the 99.5th percentile, not one fastest frame."""
+    from scipy.ndimage import gaussian_filter1d
+
+    truth, fps = take_model_positions(cmu_dir / "02_05.bvh.gz")
+    none = np.zeros(truth.shape[:2], bool)
+    cells = [evaluate.Cell(), evaluate.Cell(), evaluate.Cell()]
+    spiked = truth.copy()
+    spiked[500, evaluate.WRISTS[0]] += 30.0  # one frame off: the fastest-frame measure jumps, this one hardly
+    for cell, estimate in zip(cells, (truth, gaussian_filter1d(truth, 10.0, axis=0), spiked), strict=True):
+        cell.add(estimate, truth, none, fps)
+    same, smoothed, one_frame = (c.record() for c in cells)
+    assert same["peak_speed_p995_ratio"] == pytest.approx(1.0)
+    assert smoothed["peak_speed_p995_ratio"] < 0.8
+    assert one_frame["peak_speed_ratio"] > 2.0 and one_frame["peak_speed_p995_ratio"] < 1.1
