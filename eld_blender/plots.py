@@ -14,7 +14,7 @@ import bpy
 import numpy as np
 import numpy.typing as npt
 
-from .core.contacts import CONTACTS, FOOT_POINTS, contact_frames, point_speed_cm_s
+from .core.contacts import FOOT_POINTS, contact_frames, floor_slide_cm
 from .core.jointset import MODEL_JOINTS
 from .overlay import Curve, draw_curves
 
@@ -64,9 +64,7 @@ def feet_bands(before: npt.NDArray, after: npt.NDArray, fps: float) -> list[npt.
     bands = []
     for ankle, toe in FOOT_POINTS.values():
         planted = contacts[ankle] | contacts[toe]
-        slides = [
-            point_speed_cm_s(p[:, ankle], fps, CONTACTS.speed_span_s, horizontal=True) / fps for p in (before, after)
-        ]
+        slides = [floor_slide_cm(p[:, ankle], fps) for p in (before, after)]
         for curves, view in (value_curves(before[:, ankle, 1], after[:, ankle, 1]), value_curves(*slides)):
             bands.append(shade_frames(render_pixels(curves, view, BAND, background=WHITE), planted))
     return bands

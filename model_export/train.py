@@ -171,10 +171,15 @@ def smoothnet_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return position + SMOOTHNET_ACCEL_WEIGHT * accel
 
 
+def clip_frames(window: int, context: int) -> int:
+    """Frames of the clip each training window is cut from: the window, or its ``context`` if longer."""
+    return max(window, context)
+
+
 def batches(takes, settings, reference, aug, rng, batch_size, hop, fixed_corruption_seed=None, context=0):
     """(inputs, targets) batches over the takes' windows. With ``context`` longer than the window,
     each window is the middle of ``context`` corrupted frames."""
-    length = max(settings.window, context)
+    length = clip_frames(settings.window, context)
     first = (length - settings.window) // 2
     if first:  # windows a divisor of first apart (one of them at first): the same example, fewer windows made
         settings = replace(settings, hop=max(d for d in range(1, settings.window + 1) if first % d == 0))
@@ -303,13 +308,15 @@ def train(args: argparse.Namespace) -> dict:
     epochs = 1 if args.smoke else (args.epochs or choices["epochs"])
     hop = args.hop or choices["hop"]
     batch_size = 8 if args.smoke else args.batch_size
-    length = max(settings.window, choices["context"])
+    length = clip_frames(settings.window, choices["context"])
     steps_per_epoch = len(epoch_windows(train_takes, length, hop, np.random.default_rng(0))) // batch_size
     scheduler = (
         torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=max(1, epochs * steps_per_epoch))
         if choices["cosine"]
         else None
     )
+    decay = choices["lr_decay"]  # per epoch (SmoothNet); the others keep theirs
+    epoch_scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=decay) if decay != 1.0 else None
     history, best = [], None
     for epoch in range(1, epochs + 1):
         start = time.time()
@@ -317,8 +324,8 @@ def train(args: argparse.Namespace) -> dict:
             train_takes, settings, reference, choices["augment"], rng, batch_size, hop, context=choices["context"]
         )
         losses = _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, args.smoke)
-        for group in optimizer.param_groups:
-            group["lr"] *= choices["lr_decay"]
+        if epoch_scheduler is not None:
+            epoch_scheduler.step()
         seconds = time.time() - start
         val_loss, val_rmse = evaluate_loss(model, val_takes, settings, reference, 120, parents, choices)
         history.append(

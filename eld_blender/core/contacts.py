@@ -58,6 +58,12 @@ def point_speed_cm_s(
     return np.linalg.norm(moved, axis=-1) * fps / (2 * k)
 
 
+def floor_slide_cm(track: npt.NDArray, fps: float, settings: ContactSettings = CONTACTS) -> npt.NDArray[np.float64]:
+    """(frames,) how far a (frames, 3) track moves over the floor per frame, measured across the
+    contacts' speed span either side (foot skate where it is planted)."""
+    return point_speed_cm_s(track, fps, settings.speed_span_s, horizontal=True) / fps
+
+
 def hysteresis(start: npt.NDArray[np.bool_], stop: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
     """(frames,) on from a frame where ``start`` holds until the next frame where ``stop`` does (a
     frame where both hold is off). Vectorised: each frame takes the state of the last decisive frame."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from .contacts import UP, point_speed_cm_s
+from .contacts import UP, floor_slide_cm
 from .jointset import MODEL_PARENTS
 from .normalize import bone_lengths
 
@@ -63,17 +63,14 @@ def peak_speed_cm_s(joint_positions: npt.NDArray, joints: list[int] | npt.NDArra
 
 
 def contact_slides_cm(
-    joint_positions: npt.NDArray, contacts: dict[int, npt.NDArray[np.bool_]], fps: float, span_s: float = 0.05
+    joint_positions: npt.NDArray, contacts: dict[int, npt.NDArray[np.bool_]], fps: float
 ) -> npt.NDArray[np.float64]:
     """Foot skate: on each contact frame of each foot point (``contacts``: joint -> (frames,), from
-    the clean take), how far it moves over the floor per frame, measured across ``span_s`` either
-    side; all points together. Measured over a span so that a take's frame-to-frame noise (about
-    0.4 cm a frame on a clean CMU walk's planted ankle) does not count as sliding, and a foot that
-    slides steadily counts in full."""
-    slides = [
-        point_speed_cm_s(np.asarray(joint_positions)[:, joint], fps, span_s, horizontal=True)[on] / fps
-        for joint, on in contacts.items()
-    ]
+    the clean take), how far it moves over the floor per frame (:func:`~.contacts.floor_slide_cm`,
+    across the contacts' speed span either side); all points together. Measured over a span so
+    that a take's frame-to-frame noise (about 0.4 cm a frame on a clean CMU walk's planted ankle)
+    does not count as sliding, and a foot that slides steadily counts in full."""
+    slides = [floor_slide_cm(np.asarray(joint_positions)[:, joint], fps)[on] for joint, on in contacts.items()]
     return np.concatenate(slides) if slides else np.zeros(0)
 
 
