@@ -21,6 +21,7 @@ import numpy.typing as npt
 
 from .core.blocks import frame_blocks, map_blocks
 from .core.detect import correction_gate, jitter_cm, jitter_gate
+from .core.feet import hold_feet
 from .core.geometry import project_bone_lengths
 from .core.jointset import MODEL_JOINTS
 from .core.normalize import body_scale
@@ -88,24 +89,38 @@ class Denoiser:
         rest_lengths_cm: npt.NDArray | None = None,
         enforce_bone_lengths: bool = True,
         fps: float | None = None,
+        keep_foot_contacts: bool = False,
     ) -> tuple[npt.NDArray[np.float64], float, float]:
         """(cleaned positions, the share of the model's correction taken, the take's jitter in cm).
 
         The share is what both the take's jitter and the correction's allow: a take with nothing to
         remove is left as it is without a model run, and a correction without jitter in it (the
         model reshaping motion it has already cleaned, as in a second pass) is not taken
-        (core.detect.correction_gate)."""
+        (core.detect.correction_gate). ``keep_foot_contacts`` holds planted feet (core.feet), by
+        the same share: a take the gate leaves alone keeps its feet as they are."""
         share, level = self.jitter_share(joint_positions, missing_mask, rest_lengths_cm, fps)
         positions, guessed = self._prepared(joint_positions, missing_mask)
         if share <= 0.0 and not guessed.any():
             return positions.copy(), 0.0, level  # nothing to fill and nothing to remove: no model run
         raw = self._model_positions(positions, missing_mask, rest_lengths_cm, fps)
+        cm_per_unit = 1.0 / self.body_scale(rest_lengths_cm)
         full = self._finish(raw, positions, guessed, 1.0, rest_lengths_cm, enforce_bone_lengths)
         correction = np.where(guessed[..., None], np.nan, positions - full)
-        share = min(share, correction_gate(jitter_cm(correction, 1.0 / self.body_scale(rest_lengths_cm))))
-        if share >= 1.0:
-            return full, share, level
-        return self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths), share, level
+        share = min(share, correction_gate(jitter_cm(correction, cm_per_unit)))
+        cleaned = full
+        if share < 1.0:
+            cleaned = self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths)
+        if keep_foot_contacts:
+            cleaned = self.hold_feet(cleaned, share, rest_lengths_cm, fps)
+        return cleaned, share, level
+
+    def hold_feet(self, cleaned, share: float, rest_lengths_cm=None, fps: float | None = None) -> npt.NDArray:
+        """Keep Foot Contacts on a cleanup that took ``share`` of the model's correction: planted
+        feet held by that share (core.feet); a take the gate left alone (share 0) keeps its feet."""
+        if share <= 0.0:
+            return cleaned
+        cm_per_unit = 1.0 / self.body_scale(rest_lengths_cm)
+        return hold_feet(cleaned, self.settings.fps if fps is None else fps, cm_per_unit, weight=min(share, 1.0))
 
     def denoise(
         self,

@@ -93,6 +93,10 @@ RIGGED_PROTOCOLS = ("snr20", "jitter1cm")
 CONTACT_PROTOCOLS = ("jitter1cm", "snr20")
 
 
+#: the add-on's model with Keep Foot Contacts off: its label's suffix
+FEET_OFF = "_feet_off"
+
+
 def rate_key(fps: float) -> str:
     return f"{fps:g}"
 
@@ -153,9 +157,11 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models, kind: str):
     for name in baselines.methods_for(kind):
         out[name] = baselines.run_baseline(name, noisy, params.get(name, {}), fps, rest_lengths)
     for label, (denoiser, addon) in models.items():
-        if addon:
+        if addon:  # with Keep Foot Contacts (the add-on's default), and without it beside
             given = addon_missing(noisy, missing, denoiser, rest_lengths)
-            out[label] = addon_denoise(denoiser, noisy, given, rest_lengths, fps)
+            plain, share, _ = denoiser.gated_denoise(noisy, given, rest_lengths, enforce_bone_lengths=True, fps=fps)
+            out[label] = denoiser.hold_feet(plain, share, rest_lengths, fps)
+            out[f"{label}{FEET_OFF}"] = plain
         else:
             out[label] = denoiser.denoise(noisy, missing, rest_lengths, enforce_bone_lengths=False, fps=fps)
     return out
@@ -292,7 +298,8 @@ def evaluate_rate(
     takes, fps: float, protocols, params: dict, models: dict, glitches: dict, figure: list | None = None
 ) -> list[dict]:
     """Every protocol on the takes at ``fps``, then what the add-on does to clean input (protocol
-    ``clean``: the RMSE is the change; ``eld_ungated`` is the model without the jitter gate;
+    ``clean``: the RMSE is the change; ``eld_ungated`` is the model without the jitter gate (and so
+    without the hold of Keep Foot Contacts, which takes the gate's share);
     ``eld_unrepaired`` leaves out the frames where the add-on found and repaired a fault too) and to
     its own output of the 1 cm jitter protocol (``second_pass``). ``glitches``: take -> unscored frames."""
     cells: dict[tuple, Cell] = {}

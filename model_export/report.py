@@ -15,7 +15,7 @@ from pathlib import Path
 import onnx
 import torch
 
-from .evaluate import DEFAULT_MODELS, GLITCH_MARGIN_FRAMES, GLITCH_SPEED_MPS
+from .evaluate import DEFAULT_MODELS, FEET_OFF, GLITCH_MARGIN_FRAMES, GLITCH_SPEED_MPS
 from .train import TRAINING
 
 # The paper's Tables 1-4: motion -> setting -> (BRA, ERD, ELD)
@@ -106,7 +106,7 @@ def _table(idx: dict, types: list[str], metric: str, title: str, prots: list[str
         "| method | " + " | ".join(f"{t} {p}" for t in types for p in prots) + " |",
         "|---|" + "---|" * (len(types) * len(prots)),
     ]
-    for m in ["noisy", *CLASSICAL, *LEARNED]:
+    for m in ["noisy", *CLASSICAL, *LEARNED, f"eld{FEET_OFF}"]:
         row = []
         for t in types:
             for p in prots:
@@ -489,6 +489,57 @@ def contacts_section(records: list[dict]) -> str:
     return "\n".join([*lines, ""]) + "\n"
 
 
+#: Issue 16's targets for Keep Foot Contacts, fixed before the test numbers were seen: the skate at
+#: most the clean take's own plus this (cm a frame) ...
+SKATE_MARGIN_CM = 0.05
+#: ... and at most this share of the lowest skate of the tuned classical filters; no more than this
+#: deeper below the floor than without the hold (cm).
+SKATE_SHARE = 0.5
+PENETRATION_MARGIN_CM = 0.2
+HOLD_PROTOCOLS = ("jitter1cm", "snr20")
+
+
+def feet_section(records: list[dict]) -> str:
+    """Keep Foot Contacts on against off, per rate, protocol and motion type, with issue 16's targets."""
+    off = [r for r in records if r["method"] == f"eld{FEET_OFF}" and r["protocol"] in HOLD_PROTOCOLS]
+    if not off:
+        return ""
+    lines = [
+        "## Keep Foot Contacts: `eld` with the hold (the default) and without it",
+        "",
+        "Planted feet held (`core/feet.py`, the hold per rate band chosen on the training and validation "
+        "subjects by `python -m model_export.tune_contacts --hold`). Skate and penetration on the clean take's "
+        f"contact frames, as in the tables above. Targets: skate at most the clean take's + {SKATE_MARGIN_CM:g} "
+        f"cm a frame, and at most {SKATE_SHARE:g}x the lowest skate of the tuned classical filters; penetration "
+        f"at most {PENETRATION_MARGIN_CM:g} cm deeper than without the hold. RMSE over every joint.",
+        "",
+        "| rate | protocol | motion | skate: off, on (clean take) | lowest classical skate | on <= clean + "
+        f"{SKATE_MARGIN_CM:g} | on <= {SKATE_SHARE:g}x classical | penetration: off, on | no deeper | "
+        "RMSE: off, on (on / off) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    idx = {(r["fps"], r["protocol"], r["motion_type"], r["method"]): r for r in records if "fps" in r}
+    for r in off:
+        key = (r["fps"], r["protocol"], r["motion_type"])
+        on = idx.get((*key, "eld"))
+        if on is None or on.get("foot_skate_cm") is None or r.get("foot_skate_cm") is None:
+            continue
+        own = on["reference_skate_cm"]
+        classical = [idx[(*key, m)]["foot_skate_cm"] for m in CLASSICAL if (*key, m) in idx]
+        lowest = min((v for v in classical if v is not None), default=None)
+        share = "-" if lowest is None else ("yes" if on["foot_skate_cm"] <= SKATE_SHARE * lowest else "no")
+        lines.append(
+            f"| {r['fps']:g} fps | {r['protocol']} | {r['motion_type']} | {r['foot_skate_cm']:.3f}, "
+            f"{on['foot_skate_cm']:.3f} ({own:.3f}) | {_fmt(lowest, 3)} | "
+            f"{'yes' if on['foot_skate_cm'] <= own + SKATE_MARGIN_CM else 'no'} | {share} | "
+            f"{r['floor_penetration_cm']:.3f}, {on['floor_penetration_cm']:.3f} | "
+            f"{'yes' if on['floor_penetration_cm'] <= r['floor_penetration_cm'] + PENETRATION_MARGIN_CM else 'no'} | "
+            f"{r['rmse_cm']:.3f}, "
+            f"{on['rmse_cm']:.3f} ({on['rmse_cm'] / r['rmse_cm']:.3f}) |"
+        )
+    return "\n".join([*lines, ""]) + "\n"
+
+
 def training_records() -> dict[str, dict]:
     """name -> config_name, training settings and seconds per epoch: from checkpoints/NAME.pt when it
     is there, else from the shipped model's metadata (models exported before it was recorded have none)."""
@@ -516,7 +567,7 @@ def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     records = json.loads(Path(argv[0]).read_text())
     text = report_tables(at_source_rate(records), training_records()) + "\n" + rates_section(records)
-    text += contacts_section(records)
+    text += contacts_section(records) + feet_section(records)
     out = Path(argv[1])
     previous = out.read_text() if out.exists() else ""
     marker = "<!-- reading -->"

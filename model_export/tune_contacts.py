@@ -1,11 +1,20 @@
-"""Choose the foot-contact limits (eld_blender/core/contacts.py) on the training and validation subjects.
+"""Choose the foot-contact limits (eld_blender/core/contacts.py) and the hold of Keep Foot Contacts
+(eld_blender/core/feet.py) on the training and validation subjects.
 
-    python -m model_export.tune_contacts [--data ../shared/data/cmu]
+    python -m model_export.tune_contacts [--data ../shared/data/cmu] [--hold]
 
-Contacts are labelled on each clean take and found on the shipped `eld`'s cleanup of it with 1 cm
-jitter and at SNR 20, at 120 and 30 fps. Each setting of the grid is scored by its worst precision or
-recall over feet, rates, protocols and the motion types of the target (walking, running/jumping,
-everyday); the best wins, ties going to the first in grid order. The test subjects are not read.
+Contacts are labelled on each clean take and found on the shipped `eld`'s cleanup of it (feet not
+held) with 1 cm jitter and at SNR 20, at 120 and 30 fps. Each setting of the grid is scored by its
+worst precision or recall over feet, rates, protocols and the motion types of the target (walking,
+running/jumping, everyday); the best wins, ties going to the first in grid order.
+
+``--hold`` chooses each rate band's hold (feet.HOLDS) on the same cleanups, of every motion type, at
+the band's rates (HOLD_RATES): the foot skate on the clean take's contacts and the RMSE over every
+joint. A setting is allowed if its RMSE is at most 1.01x the cleanup's without a hold in every cell
+(motion type, rate, protocol), the protocols being 1 cm jitter, SNR 20, spikes and occlusions; of
+those and "not held", the lowest mean skate over the (rate, protocol) cells of 1 cm jitter and SNR
+20, the motion types pooled, wins; ties go to the first (not held, then grid order).
+The test subjects are not read.
 """
 
 from __future__ import annotations
@@ -19,11 +28,13 @@ from pathlib import Path
 import numpy as np
 
 from eld_blender.core.cmu import read_index, take_model_positions
-from eld_blender.core.contacts import CONTACTS, foot_contacts
+from eld_blender.core.contacts import CONTACTS, contact_frames, foot_contacts
+from eld_blender.core.feet import HOLDS, HoldSettings, hold_feet
+from eld_blender.core.metrics import contact_slides_cm
 from eld_blender.core.normalize import bone_lengths
+from eld_blender.core.pipeline import UPSAMPLE_BELOW_FPS
 from eld_blender.core.protocols import (
     PROTOCOLS,
-    addon_denoise,
     addon_missing,
     positions_at_rate,
     protocol_corruption,
@@ -36,6 +47,8 @@ from .data import SPLIT
 MOTIONS = ("walking", "running/jumping", "everyday")
 RATES = (120.0, 30.0)
 PROTOCOL_NAMES = ("jitter1cm", "snr20")
+#: the hold is scored on PROTOCOL_NAMES' skate and must keep the RMSE of these
+HOLD_PROTOCOLS = (*PROTOCOL_NAMES, "spikes", "occlusion")
 GRID = dict(
     height_on_cm=(8.0, 10.0, 12.0),
     height_gap_cm=(3.0, 5.0),  # height_off_cm = height_on_cm + this
@@ -45,31 +58,47 @@ GRID = dict(
 )
 
 
-def cleaned_takes(data_dir: str) -> list[tuple[str, float, np.ndarray, list[np.ndarray]]]:
-    """(motion type, rate, clean take, [eld's cleanup of each protocol]) for the training and validation takes."""
+HOLD_GRID = dict(
+    reach_s=(0.05, 0.1, 0.2, 0.4, None),  # None: one line through the whole span
+    still_on=(0.02, 0.05, 0.1),  # still_off = 1.5 x still_on
+    still_floor_cm_s=(5.0, 10.0),
+    blend_s=(0.05, 0.1),
+)
+#: each band of HOLDS is chosen on these rates
+HOLD_RATES = {UPSAMPLE_BELOW_FPS: (24.0, 30.0), float("inf"): (60.0, 120.0)}
+
+
+def cleaned_takes(
+    data_dir: str, motions=MOTIONS, rates=RATES, names=PROTOCOL_NAMES
+) -> list[tuple[str, float, np.ndarray, list[np.ndarray]]]:
+    """(motion type, rate, clean take, [eld's cleanup of each protocol of ``names``, feet not held],
+    [the share of the model's correction each took], cm per unit) for the training and validation
+    takes of ``motions`` (None: every motion type) at ``rates``, cleaned as the add-on cleans."""
     denoiser = load_model("eld")
     protocols = {p.name: p for p in PROTOCOLS}
     out = []
     for entry in read_index(data_dir):
-        if entry.subject not in SPLIT["train"] + SPLIT["val"] or entry.motion_type not in MOTIONS:
+        if entry.subject not in SPLIT["train"] + SPLIT["val"] or (motions and entry.motion_type not in motions):
             continue
         positions, _ = take_model_positions(entry.path)
         name, rest = Path(entry.path).name, bone_lengths(positions[:1])[0]
-        for fps in RATES:
+        for fps in rates:
             truth = positions_at_rate(positions, fps)
-            cleaned = []
-            for protocol in (protocols[n] for n in PROTOCOL_NAMES):
+            cleaned, shares = [], []
+            for protocol in (protocols[n] for n in names):
                 noisy, missing = protocol_corruption(truth, protocol, take_seed(name, protocol))
                 given = addon_missing(noisy, missing, denoiser, rest)
-                cleaned.append(addon_denoise(denoiser, noisy, given, rest, fps))
-            out.append((entry.motion_type, fps, truth, cleaned))
+                plain, share, _ = denoiser.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
+                cleaned.append(plain)
+                shares.append(share)
+            out.append((entry.motion_type, fps, truth, cleaned, shares, 1.0 / denoiser.body_scale(rest)))
     return out
 
 
 def worst_score(takes, settings) -> tuple[float, tuple]:
     """(the worst precision or recall, the cell it is in) over motion types, rates, protocols and feet."""
     counts: dict[tuple, np.ndarray] = {}
-    for motion, fps, truth, cleaned in takes:
+    for motion, fps, truth, cleaned, *_ in takes:
         labelled = foot_contacts(truth, fps, settings)
         for name, estimate in zip(PROTOCOL_NAMES, cleaned, strict=True):
             found = foot_contacts(estimate, fps, settings)
@@ -83,10 +112,83 @@ def worst_score(takes, settings) -> tuple[float, tuple]:
     return float(scores[cell]), cell
 
 
+def hold_sums(takes, settings: HoldSettings | None) -> dict[tuple, np.ndarray]:
+    """(motion type, rate, protocol) -> [summed skate, contact frames, summed squared error, values]
+    of the cleanups with feet held by ``settings`` (None: not held)."""
+    sums: dict[tuple, np.ndarray] = {}
+    for motion, fps, truth, cleaned, shares, cm_per_unit in takes:
+        contacts = contact_frames(truth, fps)
+        for name, estimate, share in zip(HOLD_PROTOCOLS, cleaned, shares, strict=True):
+            held = hold_feet(estimate, fps, cm_per_unit, weight=min(share, 1.0), settings=settings)
+            slides = contact_slides_cm(held, contacts, fps)
+            cell = sums.setdefault((motion, fps, name), np.zeros(4))
+            cell += [slides.sum(), len(slides), np.sum((held - truth) ** 2), truth.size]
+    return sums
+
+
+def scores(sums: dict[tuple, np.ndarray], pooled: bool) -> dict[tuple, tuple[float, float]]:
+    """cell -> (skate cm a frame, RMSE cm); ``pooled``: the motion types together, per (rate, protocol)."""
+    cells: dict[tuple, np.ndarray] = {}
+    for key, values in sums.items():
+        cells.setdefault(key[1:] if pooled else key, np.zeros(4))
+        cells[key[1:] if pooled else key] += values
+    return {k: (s / max(n, 1.0), float(np.sqrt(sq / size))) for k, (s, n, sq, size) in cells.items()}
+
+
+def hold_grid():
+    for values in itertools.product(*HOLD_GRID.values()):
+        v = dict(zip(HOLD_GRID, values, strict=True))
+        contacts = replace(
+            CONTACTS, still_on=v["still_on"], still_off=1.5 * v["still_on"], still_floor_cm_s=v["still_floor_cm_s"]
+        )
+        yield HoldSettings(contacts=contacts, blend_s=v["blend_s"], reach_s=v["reach_s"])
+
+
+def _skate(pooled: dict[tuple, tuple[float, float]]) -> float:
+    """The mean skate over the (rate, protocol) cells of PROTOCOL_NAMES."""
+    return float(np.mean([s for (_f, p), (s, _r) in pooled.items() if p in PROTOCOL_NAMES]))
+
+
+def tune_hold(takes) -> dict[float, HoldSettings | None]:
+    """Each band of HOLDS chosen by the rule at the top, on its rates; prints every setting."""
+    chosen = {}
+    for below, rates in HOLD_RATES.items():
+        band = [t for t in takes if t[1] in rates]
+        plain_sums = hold_sums(band, None)
+        plain, plain_cells = scores(plain_sums, True), scores(plain_sums, False)
+        print(f"below {below:g} fps, not held: " + ", ".join(
+            f"{f:g} fps {p} skate {s:.4f} RMSE {r:.4f}" for (f, p), (s, r) in plain.items()
+        ))  # fmt: skip
+        best = (_skate(plain), None)
+        for settings in hold_grid():
+            sums = hold_sums(band, settings)
+            skate = _skate(scores(sums, True))
+            cells = scores(sums, False)
+            worst = max(cells, key=lambda k: cells[k][1] / plain_cells[k][1])
+            ratio = cells[worst][1] / plain_cells[worst][1]
+            allowed = ratio <= 1.01
+            c = settings.contacts
+            verdict = "" if allowed else " (not allowed)"
+            print(f"  reach {settings.reach_s} s, still {c.still_on:g}/{c.still_off:g} (floor {c.still_floor_cm_s:g} "
+                  f"cm/s), blend {settings.blend_s:g} s: skate {skate:.4f}, worst RMSE ratio {ratio:.4f} "
+                  f"({worst[0]}, {worst[1]:g} fps, {worst[2]}){verdict}", flush=True)  # fmt: skip
+            if allowed and skate < best[0]:
+                best = (skate, settings)
+        print(f"below {below:g} fps: {best[1]} (skate {best[0]:.4f})")
+        chosen[below] = best[1]
+    print(f"shipped: {HOLDS}")
+    return chosen
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"))
+    parser.add_argument("--hold", action="store_true", help="choose the hold of Keep Foot Contacts instead")
     args = parser.parse_args(argv)
+    if args.hold:
+        rates = tuple(r for v in HOLD_RATES.values() for r in v)
+        tune_hold(cleaned_takes(args.data, motions=None, rates=rates, names=HOLD_PROTOCOLS))
+        return 0
     takes = cleaned_takes(args.data)
     best = None
     for values in itertools.product(*GRID.values()):

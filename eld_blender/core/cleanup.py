@@ -206,8 +206,9 @@ def _detect(skeleton, rotations, translations, joint_map, denoiser, options, roo
 def _infer(found: _Found, denoiser, options: DenoiseOptions, fps: float) -> tuple[npt.NDArray, float, float]:
     """(cleaned positions, the share of the correction taken, the take's jitter in cm)."""
     return denoiser.gated_denoise(
-        found.positions, found.missing, found.rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths, fps=fps
-    )
+        found.positions, found.missing, found.rest_lengths, enforce_bone_lengths=options.enforce_bone_lengths, fps=fps,
+        keep_foot_contacts=options.keep_foot_contacts,
+    )  # fmt: skip
 
 
 def _apply_strength(cleaned: npt.NDArray, found: _Found, joint_map: ResolvedJointMap, options) -> npt.NDArray:

@@ -45,12 +45,19 @@ class ContactSettings:
 CONTACTS = ContactSettings()
 
 
+def frames_in(seconds: float, fps: float) -> int:
+    """Whole frames nearest ``seconds`` at ``fps`` (at least 1), a half to even as Python rounds,
+    after snapping to a hundredth of a frame: a rate a little under its nominal value (29.97 for
+    30, or a rate read from keys 0.8 frames apart) gets the nominal rate's frames."""
+    return max(1, round(round(seconds * fps, 2)))
+
+
 def point_speed_cm_s(
     track: npt.NDArray, fps: float, span_s: float, horizontal: bool = False
 ) -> npt.NDArray[np.float64]:
     """(frames,) speed of a (frames, 3) track, from its displacement over ``span_s`` either side
     (held at the ends); ``horizontal``: its speed over the floor alone."""
-    k = max(1, int(round(span_s * fps)))
+    k = frames_in(span_s, fps)
     padded = np.concatenate([np.repeat(track[:1], k, axis=0), track, np.repeat(track[-1:], k, axis=0)])
     moved = padded[2 * k :] - padded[: -2 * k]
     if horizontal:
@@ -107,7 +114,7 @@ def point_contacts(track: npt.NDArray, fps: float, settings: ContactSettings = C
         start = (height < settings.height_on_cm) & (speed < still_on)
         stop = ~finite | ~measured | (height > settings.height_off_cm) | (speed > still_off)
     on = hysteresis(start & ~stop, stop)
-    return drop_short_spans(on, max(1, int(round(settings.min_span_s * fps))))
+    return drop_short_spans(on, frames_in(settings.min_span_s, fps))
 
 
 def contact_frames(

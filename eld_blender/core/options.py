@@ -71,6 +71,11 @@ class DenoiseOptions:
         True, "Enforce Bone Lengths", "Put cleaned joints back at the rest pose's bone lengths",
         flag="--no-bone-lengths", help="do not enforce rest lengths",
     )  # fmt: skip
+    keep_foot_contacts: bool = _option(
+        True, "Keep Foot Contacts", "Hold planted feet where they rest, the legs solved to them (a take with no "
+        "jitter to remove keeps its feet)", flag="--no-foot-contacts",
+        help="do not hold planted feet",
+    )  # fmt: skip
     keep_original: bool = _option(
         True, "Keep Original", "Keep a copy of the action as it was (fake user), to compare and revert"
     )

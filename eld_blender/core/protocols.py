@@ -125,7 +125,7 @@ def rigged_case(
 
 def clean_rigged(case: RiggedCase, denoiser) -> np.ndarray:
     """What the add-on does to such a take, without Blender: joints -> model -> rest bone lengths ->
-    rotations solved from the noisy pose -> joints (frames, 22, 3) cm."""
+    planted feet held -> rotations solved from the noisy pose -> joints (frames, 22, 3) cm."""
     translations, rotations = local_transforms(case.noisy)
     positions = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
     missing = addon_missing(positions, case.missing, denoiser, case.rest_lengths, check_bone_lengths=True)
@@ -151,9 +151,13 @@ def addon_missing(positions, missing, denoiser, rest_lengths, check_bone_lengths
     return missing | spikes | stretched
 
 
-def addon_denoise(denoiser, positions, missing, rest_lengths, fps, gate: bool = True) -> np.ndarray:
+def addon_denoise(denoiser, positions, missing, rest_lengths, fps, gate: bool = True, feet: bool = True) -> np.ndarray:
     """The model as the add-on runs it after detection: told the rate, the seen joints taking the
-    share of its correction that the take's jitter asks for, rest bone lengths enforced."""
+    share of its correction that the take's jitter asks for, rest bone lengths enforced, planted
+    feet held by that share (Keep Foot Contacts, on by default; ``feet``). ``gate=False``: the model
+    alone, its whole correction taken, no gate and so no hold."""
     if gate:
-        return denoiser.gated_denoise(positions, missing, rest_lengths, enforce_bone_lengths=True, fps=fps)[0]
+        return denoiser.gated_denoise(
+            positions, missing, rest_lengths, enforce_bone_lengths=True, fps=fps, keep_foot_contacts=feet
+        )[0]
     return denoiser.denoise(positions, missing, rest_lengths, enforce_bone_lengths=True, fps=fps)

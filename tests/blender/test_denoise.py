@@ -223,6 +223,35 @@ def _key_count(obj) -> int:
     return sum(len(fc.keyframe_points) for fc in fcurves(obj))
 
 
+def test_keep_foot_contacts_holds_planted_feet_through_the_operator_and_undoes(blender, cmu_dir, tmp_path):
+    """02_10 (everyday, mostly standing) at 30 fps with 1 cm jitter: with Keep Foot Contacts (the
+    default) the feet slide under 0.6x as much on the clean take's contacts as with it off, the
+    RMSE no more than 1% above, and one undo gives back the keys exactly."""
+    from eld_blender.core.contacts import contact_frames
+    from eld_blender.core.metrics import contact_slides_cm
+
+    case = rigged_case(cmu_dir / "02_10.bvh.gz", PROTOCOL["jitter1cm"], fps=30.0)
+    frames = np.arange(1, case.noisy.n_frames + 1)
+    contacts = contact_frames(case.truth, 30.0)
+    off = import_motion(case.noisy, tmp_path, "off")
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT", keep_foot_contacts=False) == {"FINISHED"}
+    plain = model_positions_in_blender(off, frames)
+    held_obj = import_motion(case.noisy, tmp_path, "held")
+    bpy.ops.ed.undo_push(message="imported")
+    bpy.context.scene.frame_current = 42
+    bpy.ops.ed.undo_push(message="marker")
+    before = keys_snapshot(held_obj)
+    assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT", True) == {"FINISHED"}
+    held = model_positions_in_blender(bpy.data.objects["held"], frames)
+    skate = [contact_slides_cm(p, contacts, 30.0).mean() for p in (plain, held)]
+    print(f"Keep Foot Contacts, 30 fps: skate {skate[0]:.3f} -> {skate[1]:.3f} cm a frame, RMSE "
+          f"{rmse_cm(plain, case.truth):.3f} -> {rmse_cm(held, case.truth):.3f} cm")  # fmt: skip
+    assert skate[1] < 0.6 * skate[0], skate
+    assert rmse_cm(held, case.truth) <= 1.01 * rmse_cm(plain, case.truth)
+    bpy.ops.ed.undo()
+    assert same_keys(before, keys_snapshot(bpy.data.objects["held"]))
+
+
 def test_reduce_keys_keeps_every_joint_within_the_tolerance_with_fewer_keys_and_undoes(blender, cmu_dir, tmp_path):
     case = rigged_case(cmu_dir / "02_01.bvh", PROTOCOL["jitter1cm"])
     frames = np.arange(1, case.noisy.n_frames + 1)

@@ -52,6 +52,7 @@ def test_panels_show_the_armature_the_map_the_model_and_after_a_run_its_summary(
     assert "Armature: 02_01" in text and "Action: 02_01" in text and "Frames 1-344 at 120 fps" in text
     assert "Joints mapped: 22 of 22" in text and "Model: eld" in text
     assert "anim.eld_denoise" in text and "Last run" not in text
+    assert ("prop", "keep_foot_contacts") in before.log and ("prop", "fill_gaps") in before.log
     compare = RecordingLayout()
     ui.draw_compare_panel(compare, bpy.context)
     assert "No kept original" in _texts(compare.log)

@@ -77,3 +77,10 @@ def test_reduce_keys_is_off_unless_its_tolerance_is_given():
     assert plain.reduce_keys is False and plain.key_tolerance_cm == 0.1
     reduced = denoise_options_from(parser().parse_args(["take.fbx", "-o", "out", "--reduce-keys", "0.25"]))
     assert reduced.reduce_keys is True and reduced.key_tolerance_cm == 0.25
+
+
+def test_keep_foot_contacts_is_on_unless_no_foot_contacts_is_given():
+    plain = denoise_options_from(parser().parse_args(["take.fbx", "-o", "out"]))
+    assert plain.keep_foot_contacts is True
+    off = denoise_options_from(parser().parse_args(["take.fbx", "-o", "out", "--no-foot-contacts"]))
+    assert off.keep_foot_contacts is False and off.enforce_bone_lengths is True

@@ -33,7 +33,7 @@ def noisy_take(cmu_dir):
 class IdentityModel:
     """A stand-in that returns its input: the cleanup must then change nothing."""
 
-    def gated_denoise(self, positions, missing, rest_lengths, enforce_bone_lengths=True, fps=None):
+    def gated_denoise(self, positions, missing, rest_lengths, enforce_bone_lengths=True, fps=None, **_feet):
         return np.array(positions, dtype=float), 1.0, 1.0
 
     def body_scale(self, rest_lengths):

@@ -9,6 +9,7 @@ from eld_blender.core.contacts import (
     contact_frames,
     drop_short_spans,
     foot_contacts,
+    frames_in,
     hysteresis,
     point_contacts,
     point_speed_cm_s,
@@ -111,3 +112,15 @@ def test_skate_and_floor_penetration_measure_slide_and_depth_on_contact_frames(c
     depths = floor_depths_cm(sunk, points, floors)
     assert len(depths) == sum(on.sum() for on in points.values())
     np.testing.assert_allclose(depths, 2.0)
+
+
+def test_spans_in_frames_agree_for_a_rate_a_little_under_its_nominal_value(cmu_dir):
+    """The speed span (50 ms) is 2 frames at 30 fps, and at 29.97 fps or a 30 fps take read from
+    keys 0.8 frames apart (29.99996) too: the contacts, the hold and the skate do not jump there."""
+    assert [frames_in(0.05, f) for f in (29.97, 29.99996, 30.0)] == [2, 2, 2]
+    assert [frames_in(0.05, f) for f in (24.0, 60.0, 120.0)] == [1, 3, 6]
+    assert frames_in(0.001, 24.0) == 1
+    positions, _ = take_model_positions(cmu_dir / "02_01.bvh")
+    take = positions_at_rate(positions, 30.0)
+    at_30, near_30 = foot_contacts(take, 30.0), foot_contacts(take, 29.99996)
+    assert all(np.array_equal(at_30[f], near_30[f]) for f in at_30)
