@@ -80,10 +80,15 @@ def hysteresis(start: npt.NDArray[np.bool_], stop: npt.NDArray[np.bool_]) -> npt
     return np.where(last >= 0, start[np.maximum(last, 0)] & ~stop[np.maximum(last, 0)], False)
 
 
+def runs(on: npt.NDArray[np.bool_]) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """(starts, stops) of the runs of True in ``on``, each run [start, stop)."""
+    edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
 def drop_short_spans(on: npt.NDArray[np.bool_], min_frames: int) -> npt.NDArray[np.bool_]:
     """``on`` without its runs shorter than ``min_frames``."""
-    edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    starts, stops = runs(on)
     keep = np.zeros(len(on) + 1, dtype=np.int64)
     long = stops - starts >= min_frames
     np.add.at(keep, starts[long], 1)

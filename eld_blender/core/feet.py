@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
-from .contacts import CONTACTS, FOOT_POINTS, UP, ContactSettings, frames_in, point_contacts
+from .contacts import CONTACTS, FOOT_POINTS, UP, ContactSettings, frames_in, point_contacts, runs
 from .jointset import MODEL_PARENTS
 from .pipeline import UPSAMPLE_BELOW_FPS
 
@@ -54,12 +54,6 @@ def hold_settings(fps: float) -> HoldSettings | None:
 
 
 _EPS = 1e-9
-
-
-def _runs(on: npt.NDArray[np.bool_]) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
-    """(starts, stops) of the runs of True in ``on``, each run [start, stop)."""
-    edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
-    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
 
 
 def _span_fits(track: npt.NDArray, starts, stops, reach: int) -> npt.NDArray[np.float64]:
@@ -108,7 +102,7 @@ def held_targets(
     ends' corrections are mixed by their weights, so the target has no step. Weighted 1 inside a
     span, easing to 0 over ``blend_frames`` either side; 0 (and the track) far from every span."""
     n = len(track)
-    starts, stops = _runs(on)
+    starts, stops = runs(on)
     targets = np.array(track, dtype=np.float64)
     if not len(starts):
         return targets, np.zeros(n)
@@ -127,8 +121,7 @@ def held_targets(
     c_before, c_after = correction[stops[before] - 1], correction[starts[after]]
     mixed = (w_before[:, None] * c_before + w_after[:, None] * c_after) / np.maximum(w_before + w_after, 1e-12)[:, None]
     weights = np.where(inside, 1.0, np.maximum(w_before, w_after))
-    near = weights > 0
-    targets[:, ground] += np.where((near & ~inside)[:, None], mixed, np.where(inside[:, None], correction, 0.0))
+    targets[:, ground] += np.where(inside[:, None], correction, mixed)  # mixed is 0 far from every span
     return targets, weights
 
 
@@ -178,6 +171,7 @@ def hold_feet(
     if settings is None or weight <= 0.0 or len(out) < 2:
         return out
     blend_frames = frames_in(settings.blend_s, fps)
+    reach = None if settings.reach_s is None else frames_in(settings.reach_s, fps)
     for ankle, toe in FOOT_POINTS.values():
         knee = MODEL_PARENTS[ankle]
         hip = MODEL_PARENTS[knee]
@@ -190,7 +184,6 @@ def hold_feet(
                 weights[j] = np.zeros(len(out))
                 continue
             on = point_contacts(track * cm_per_unit, fps, settings.contacts)
-            reach = None if settings.reach_s is None else frames_in(settings.reach_s, fps)
             goals[j], weights[j] = held_targets(track, on, blend_frames, reach)
             weights[j] = weights[j] * weight
         if not (weights[ankle].any() or weights[toe].any()):
