@@ -29,7 +29,7 @@ import numpy as np
 
 from eld_blender.core.cmu import read_index, take_model_positions
 from eld_blender.core.contacts import CONTACTS, contact_frames, foot_contacts
-from eld_blender.core.feet import HOLDS, HoldSettings, hold_feet
+from eld_blender.core.feet import HOLDS, HoldSettings, hold_feet, planted
 from eld_blender.core.metrics import contact_slides_cm
 from eld_blender.core.normalize import bone_lengths
 from eld_blender.core.pipeline import UPSAMPLE_BELOW_FPS
@@ -60,7 +60,7 @@ GRID = dict(
 
 HOLD_GRID = dict(
     reach_s=(0.05, 0.1, 0.2, 0.4, None),  # None: one line through the whole span
-    still_on=(0.02, 0.05, 0.1),  # still_off = 1.5 x still_on
+    still_on=(0.02, 0.05, 0.1),  # feet.planted: still_off = 1.5 x still_on
     still_floor_cm_s=(5.0, 10.0),
     blend_s=(0.05, 0.1),
 )
@@ -138,9 +138,7 @@ def scores(sums: dict[tuple, np.ndarray], pooled: bool) -> dict[tuple, tuple[flo
 def hold_grid():
     for values in itertools.product(*HOLD_GRID.values()):
         v = dict(zip(HOLD_GRID, values, strict=True))
-        contacts = replace(
-            CONTACTS, still_on=v["still_on"], still_off=1.5 * v["still_on"], still_floor_cm_s=v["still_floor_cm_s"]
-        )
+        contacts = planted(v["still_on"], v["still_floor_cm_s"])
         yield HoldSettings(contacts=contacts, blend_s=v["blend_s"], reach_s=v["reach_s"])
 
 

@@ -35,7 +35,9 @@ class HoldSettings:
     reach_s: float | None  # each frame held to the local line through its span's frames this near (None: all)
 
 
-def _planted(still_on: float, still_floor_cm_s: float) -> ContactSettings:
+def planted(still_on: float, still_floor_cm_s: float) -> ContactSettings:
+    """The contact limits of a hold: planted below ``still_on`` of the swing speed (at least
+    ``still_floor_cm_s``), lifted above 1.5 times that; the counted contacts' other limits."""
     return replace(CONTACTS, still_on=still_on, still_off=1.5 * still_on, still_floor_cm_s=still_floor_cm_s)
 
 
@@ -43,8 +45,8 @@ def _planted(still_on: float, still_floor_cm_s: float) -> ContactSettings:
 #: model_export.tune_contacts --hold``): (rates below this, the hold). Takes below
 #: UPSAMPLE_BELOW_FPS are cleaned at twice their rate and keep more slide than the capture's.
 HOLDS: tuple[tuple[float, HoldSettings | None], ...] = (
-    (UPSAMPLE_BELOW_FPS, HoldSettings(_planted(0.05, 10.0), blend_s=0.05, reach_s=0.2)),
-    (float("inf"), HoldSettings(_planted(0.02, 5.0), blend_s=0.1, reach_s=0.2)),
+    (UPSAMPLE_BELOW_FPS, HoldSettings(planted(0.05, 10.0), blend_s=0.05, reach_s=0.2)),
+    (float("inf"), HoldSettings(planted(0.02, 5.0), blend_s=0.1, reach_s=0.2)),
 )
 
 
