@@ -26,7 +26,7 @@ from .core.geometry import project_bone_lengths
 from .core.jointset import MODEL_JOINTS
 from .core.normalize import body_scale
 from .core.options import SHIPPED_MODELS
-from .core.pipeline import PipelineSettings, denoise_positions
+from .core.pipeline import PipelineSettings, denoise_positions, fill_missing
 
 MODELS_DIR = os.path.join(os.path.dirname(__file__), "models")
 INPUT_NAME, OUTPUT_NAME = "motion", "denoised"
@@ -153,9 +153,13 @@ class Denoiser:
         )
 
     def _finish(self, cleaned, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths):
-        """The seen joints moved ``share`` of the way to the model's ``cleaned``, then rest bone lengths."""
+        """The seen joints moved ``share`` of the way to the model's ``cleaned``, the guessed ones kept
+        joined to them (the offset the seen ones keep from the model carried across their frames),
+        then rest bone lengths."""
         if share < 1.0:
-            cleaned = np.where(guessed[..., None], cleaned, positions + share * (cleaned - positions))
+            offset = fill_missing(positions - cleaned, guessed, "interpolate")  # at the seen frames: what is not taken
+            guesses = cleaned + (1.0 - share) * np.where(np.isfinite(offset), offset, 0.0)
+            cleaned = np.where(guessed[..., None], guesses, positions + share * (cleaned - positions))
         if not enforce_bone_lengths or rest_lengths_cm is None:
             return cleaned
         rest, projected = np.asarray(rest_lengths_cm), np.empty_like(cleaned)

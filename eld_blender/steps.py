@@ -67,10 +67,10 @@ def analyse(
     missing_keys: npt.NDArray[np.bool_] | None = None,
     bone_names: tuple[str, ...] | None = None,
 ) -> dict:
-    """What a cleanup would find (jitter, gaps, spikes per mapped bone), changing nothing."""
+    """What a cleanup would find (jitter, gaps, spikes and faults per mapped bone), changing nothing."""
     denoiser = load_model(options.model_file, options.threads)
     found = analyse_take(
         take.skeleton, take.rotations, take.translations, resolved, denoiser.body_scale, take.root_matrix,
-        missing_keys, bone_names,
+        missing_keys, bone_names, fps=take.fps if options.repair_faults else None, first_frame=take.first_frame,
     )  # fmt: skip
     return dict(found, fps=take.fps)

@@ -158,7 +158,7 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models, kind: str):
         out[name] = baselines.run_baseline(name, noisy, params.get(name, {}), fps, rest_lengths)
     for label, (denoiser, addon) in models.items():
         if addon:  # with Keep Foot Contacts (the add-on's default), and without it beside
-            given = addon_missing(noisy, missing, denoiser, rest_lengths)
+            given = addon_missing(noisy, missing, denoiser, rest_lengths, fps)
             plain, share, _ = denoiser.gated_denoise(noisy, given, rest_lengths, enforce_bone_lengths=True, fps=fps)
             out[label] = denoiser.hold_feet(plain, share, rest_lengths, fps)
             out[f"{label}{FEET_OFF}"] = plain
@@ -331,7 +331,7 @@ def evaluate_rate(
         for name, _subject, motion_type, truth, _f in takes:
             rest = bone_lengths(truth[:1])[0]
             none = np.zeros(truth.shape[:2], bool)
-            given = addon_missing(truth, none, denoiser, rest)
+            given = addon_missing(truth, none, denoiser, rest, fps)
             kept = addon_denoise(denoiser, truth, given, rest, fps)
             repaired = glitches[name] | given.any(axis=1)
             runs = {
@@ -341,7 +341,7 @@ def evaluate_rate(
             }
             if name in cleaned_once:
                 once = cleaned_once[name]
-                again = addon_missing(once, none, denoiser, rest)
+                again = addon_missing(once, none, denoiser, rest, fps)
                 runs[("second_pass", "eld")] = (addon_denoise(denoiser, once, again, rest, fps), once, None)
             for (protocol, method), (estimate, reference, unscored) in runs.items():
                 for group in (motion_type, "all"):

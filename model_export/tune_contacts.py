@@ -87,7 +87,7 @@ def cleaned_takes(
             cleaned, shares = [], []
             for protocol in (protocols[n] for n in names):
                 noisy, missing = protocol_corruption(truth, protocol, take_seed(name, protocol))
-                given = addon_missing(noisy, missing, denoiser, rest)
+                given = addon_missing(noisy, missing, denoiser, rest, fps)
                 plain, share, _ = denoiser.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
                 cleaned.append(plain)
                 shares.append(share)

@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from .blocks import frame_blocks, map_blocks
 from .contacts import FOOT_POINTS, contact_frames
-from .detect import SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes, jitter_cm
+from .detect import FAULT_KINDS, SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes, find_faults, jitter_cm
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
 from .metrics import contact_slides_cm
@@ -99,9 +99,13 @@ def rest_lengths_for(
     return rest_bone_lengths(rest)
 
 
-def _most_changed(change_cm: npt.NDArray, joint_map: ResolvedJointMap, bone_names, first_frame: int) -> list:
-    """Per mapped joint's bone: RMS and max change of its position (cm), the frame of the max; most
-    changed first."""
+def _most_changed(
+    change_cm: npt.NDArray, joint_map: ResolvedJointMap, bone_names, first_frame: int, found: dict
+) -> list:
+    """Per mapped joint's bone: RMS and max change of its position (cm), the frame of the max and
+    the frames it had a fault repaired on; those with faults first (most fault frames first), then
+    the most changed."""
+    faulty = _fault_frames(found)
     out = []
     for column, m in enumerate(np.flatnonzero(joint_map.mapped)):
         values = change_cm[:, column]
@@ -114,8 +118,9 @@ def _most_changed(change_cm: npt.NDArray, joint_map: ResolvedJointMap, bone_name
             "rms_cm": float(np.sqrt(np.mean(values**2))) if len(values) else 0.0,
             "max_cm": float(values[worst]) if len(values) else 0.0,
             "max_frame": int(first_frame + worst),
+            "fault_frames": int(faulty[:, m].sum()),
         })  # fmt: skip
-    return sorted(out, key=lambda b: -b["rms_cm"])
+    return sorted(out, key=lambda b: (-b["fault_frames"], -b["rms_cm"]))
 
 
 def _bone_length_error(positions: npt.NDArray, rest_lengths: npt.NDArray) -> float:
@@ -154,8 +159,7 @@ class _Found:
     positions: npt.NDArray  # (frames, 22, 3) the model's axes
     missing_keys: npt.NDArray[np.bool_]  # (frames, 22)
     missing: npt.NDArray[np.bool_]  # (frames, 22) what goes in as missing
-    spikes: npt.NDArray[np.bool_]
-    stretched: npt.NDArray[np.bool_]
+    found: dict  # kind ("spikes", "stretched", FAULT_KINDS) -> (frames, 22) what detection added to missing
     cm_per_unit: float
 
 
@@ -175,9 +179,9 @@ def _check(n_frames: int, joint_map: ResolvedJointMap, options: DenoiseOptions, 
 
 
 def _detect(skeleton, rotations, translations, joint_map, denoiser, options, root_matrix, missing_keys, blocks,
-            first_frame) -> _Found:  # fmt: skip
-    """The model joints, and what goes in as missing: lost keys, unmapped joints and (Fill Gaps)
-    spikes and stretched bones."""
+            first_frame, fps) -> _Found:  # fmt: skip
+    """The model joints, and what goes in as missing: lost keys, unmapped joints, (Fill Gaps)
+    spikes and stretched bones and (Repair Faults) what a body cannot do."""
     n_frames = len(rotations)
     world, poses = _model_joints_and_pose(
         skeleton, rotations, translations, joint_map, root_matrix, n_frames <= POSE_CACHE_FRAMES, blocks,
@@ -187,12 +191,14 @@ def _detect(skeleton, rotations, translations, joint_map, denoiser, options, roo
     positions = world @ Z_UP_TO_Y_UP.T
     missing_keys = np.zeros((n_frames, len(MODEL_JOINTS)), bool) if missing_keys is None else missing_keys
     missing = missing_keys | ~joint_map.mapped[None]
-    spikes = stretched = np.zeros_like(missing)
     cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
-    if options.fill_gaps:
-        spikes, stretched = detect_faults(positions, missing, rest_lengths, cm_per_unit, options.threads)
-        missing = missing | spikes | stretched
-    elif (missing_keys & joint_map.mapped[None]).any():
+    found = detect_faults(
+        positions, missing, rest_lengths, cm_per_unit, options.threads, fps=fps if options.repair_faults else None,
+        spikes=options.fill_gaps,
+    )  # fmt: skip
+    for mask in found.values():
+        missing = missing | mask
+    if not options.fill_gaps and (missing_keys & joint_map.mapped[None]).any():
         frames = np.flatnonzero(missing_keys.any(axis=1))
         raise CleanupError(
             f"{len(frames)} frames have missing or NaN keys (the first is frame {first_frame + frames[0]}); "
@@ -200,7 +206,7 @@ def _detect(skeleton, rotations, translations, joint_map, denoiser, options, roo
         )
     if missing[:, 0].all():
         raise CleanupError("the hips have no usable keys in this range")
-    return _Found(world, poses, rest_lengths, positions, missing_keys, missing, spikes, stretched, cm_per_unit)
+    return _Found(world, poses, rest_lengths, positions, missing_keys, missing, found, cm_per_unit)
 
 
 def _infer(found: _Found, denoiser, options: DenoiseOptions, fps: float) -> tuple[npt.NDArray, float, float]:
@@ -253,14 +259,15 @@ def _measure(found: _Found, result_world, joint_map, skeleton, fps, share, jitte
         "joints_mapped": int(joint_map.mapped.sum()),
         "joints_missing": list(joint_map.missing),
         "gaps_filled": int((found.missing_keys & joint_map.mapped[None]).sum()),
-        "spikes_filled": int(found.spikes.sum()),
-        "bone_length_violations": int(found.stretched.sum()),
+        "spikes_filled": int(found.found["spikes"].sum()),
+        "bone_length_violations": int(found.found["stretched"].sum()),
+        **fault_counts(found.found),
         "mean_correction_cm": float(change.mean() * cm) if change.size else 0.0,
         "max_correction_cm": float(change.max() * cm) if change.size else 0.0,
         "bone_length_error_before_cm": _bone_length_error(found.world, found.rest_lengths) * cm,
         "bone_length_error_after_cm": _bone_length_error(result_world, found.rest_lengths) * cm,
         "cm_per_unit": float(cm),
-        "bones": _most_changed(change * cm, joint_map, skeleton.joint_names, first_frame),
+        "bones": _most_changed(change * cm, joint_map, skeleton.joint_names, first_frame, found.found),
         **_feet(found.world, result_world, joint_map, cm, fps),
     }
 
@@ -302,7 +309,7 @@ def clean_take(
     stage = StageTimer(progress)
     blocks = frame_blocks(len(rotations), options.threads)
     found = _detect(skeleton, rotations, translations, joint_map, denoiser, options, root_matrix, missing_keys,
-                    blocks, first_frame)  # fmt: skip
+                    blocks, first_frame, fps)  # fmt: skip
     stage("detect")
     cleaned, share, jitter = _infer(found, denoiser, options, fps)
     stage("infer")
@@ -330,14 +337,44 @@ def detect_faults(
     cm_per_unit: float = 1.0,
     threads: int = 1,
     check_bone_lengths: bool = True,
-) -> tuple[npt.NDArray[np.bool_], npt.NDArray[np.bool_]]:
-    """What Fill Gaps adds to ``missing``: (spikes, stretched bones), each (frames, 22), neither
-    marking a joint already missing. The two checks run side by side."""
-    checks = [lambda: detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit)]
-    if check_bone_lengths:
+    fps: float | None = None,  # the take's rate; None: no faults looked for (Repair Faults off)
+    spikes: bool = True,  # spikes and stretched bones looked for (Fill Gaps)
+) -> dict[str, npt.NDArray[np.bool_]]:
+    """What detection adds to ``missing``: kind -> (frames, 22), none marking a joint already
+    missing. "spikes" and "stretched" bones (Fill Gaps; the two checks side by side), then the
+    faults of FAULT_KINDS (core.detect.find_faults) on what is left, with ``fps``."""
+    none = np.zeros_like(missing)
+    checks = [lambda: detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit)] if spikes else []
+    if spikes and check_bone_lengths:
         checks.append(lambda: bone_length_violations(positions, rest_lengths))
-    found = map_blocks(lambda check: check() & ~missing, checks, threads)
-    return found[0], (found[1] if check_bone_lengths else np.zeros_like(found[0]))
+    done = map_blocks(lambda check: check() & ~missing, checks, threads)
+    found = {"spikes": done[0] if done else none, "stretched": done[1] if len(done) > 1 else none}
+    if fps is not None:
+        seen = ~(missing | found["spikes"])
+        faults = find_faults(np.where(seen[..., None], positions, np.nan), fps, cm_per_unit)
+        found.update({kind: mask & ~missing for kind, mask in faults.items()})
+    return found
+
+
+def _fault_frames(found: dict) -> npt.NDArray[np.bool_]:
+    """(frames, 22) where any fault of FAULT_KINDS went in as missing."""
+    masks = [found[kind] for kind in FAULT_KINDS if kind in found]
+    return np.logical_or.reduce(masks) if masks else found["spikes"] & False
+
+
+def fault_runs(frames: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """(first, last) of each run of True in a (frames,) mask."""
+    edges = np.diff(np.r_[0, frames.astype(np.int8), 0])
+    return list(zip(np.flatnonzero(edges == 1).tolist(), (np.flatnonzero(edges == -1) - 1).tolist(), strict=True))
+
+
+def fault_counts(found: dict) -> dict:
+    """The summary's fault counts: per kind the faults found (runs of frames with one), and the
+    frames with any fault repaired."""
+    return {
+        "faults_found": {kind: len(fault_runs(found[kind].any(axis=1))) for kind in FAULT_KINDS if kind in found},
+        "fault_frames_repaired": int(_fault_frames(found).any(axis=1).sum()),
+    }
 
 
 def analyse_take(
@@ -349,35 +386,44 @@ def analyse_take(
     root_matrix: npt.NDArray | None = None,
     missing_keys: npt.NDArray[np.bool_] | None = None,
     bone_names: tuple[str, ...] | None = None,
+    fps: float | None = None,  # the take's rate; None: no faults looked for
+    first_frame: int = 0,  # the scene frame of row 0, for the faults' frames
 ) -> dict:
     """What a cleanup would find, without cleaning: per mapped joint its bone, jitter (cm), frames
-    with missing keys, spikes and stretched bones; nothing is changed."""
+    with missing keys, spikes, stretched bones and (with ``fps``) its faults by kind with their
+    frames (first, last); nothing is changed."""
     world = model_joint_positions(skeleton, rotations, translations, joint_map, root_matrix)
     rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
     cm_per_unit = 1.0 / body_scale(rest_lengths)
     positions = world @ Z_UP_TO_Y_UP.T
     missing_keys = np.zeros(positions.shape[:2], bool) if missing_keys is None else missing_keys
-    spikes = detect_spikes(positions, min_jump=SPIKE_MIN_JUMP_CM / cm_per_unit) & ~missing_keys
-    stretched = bone_length_violations(positions, rest_lengths) & ~missing_keys
+    found = detect_faults(positions, missing_keys, rest_lengths, cm_per_unit, fps=fps)
     jitter = jitter_cm(np.where(missing_keys[..., None], np.nan, positions), cm_per_unit)
     names = bone_names or skeleton.joint_names
     joints = {}
     for m, bone in enumerate(joint_map.bone_index):
         if bone < 0:
             continue
+        faults = {
+            kind: [[first_frame + a, first_frame + b] for a, b in fault_runs(found[kind][:, m])]
+            for kind in FAULT_KINDS
+            if kind in found and found[kind][:, m].any()
+        }
         joints[MODEL_JOINTS[m]] = {
             "bone": names[bone] + (" (tail)" if joint_map.use_tail[m] else ""),
             "jitter_cm": None if not np.isfinite(jitter[m]) else round(float(jitter[m]), 4),
             "gap_frames": int(missing_keys[:, m].sum()),
-            "spikes": int(spikes[:, m].sum()),
-            "stretched_frames": int(stretched[:, m].sum()),
+            "spikes": int(found["spikes"][:, m].sum()),
+            "stretched_frames": int(found["stretched"][:, m].sum()),
+            "faults": faults,
         }
     return {
         "frames": int(len(positions)),
         "joints_mapped": int(joint_map.mapped.sum()),
         "joints_missing": list(joint_map.missing),
         "gaps_found": int(missing_keys[:, joint_map.mapped].sum()),
-        "spikes_found": int(spikes.sum()),
+        "spikes_found": int(found["spikes"].sum()),
+        **fault_counts(found),
         "mean_jitter_cm": float(np.nanmean(jitter)) if np.isfinite(jitter).any() else None,
         "joints": joints,
     }

@@ -10,6 +10,11 @@ Every function takes a ``numpy.random.Generator``: the same seed gives the same 
   ``gap_frames`` inside every 120-frame segment.
 * Beyond the paper: jitter of a fixed sigma in cm, single-frame spikes (pops), random
   occlusion gaps on random joints.
+* Faults, what a solver gets physically wrong, each at seeded random places that do not overlap:
+  limb flips (the joints below the knee or elbow turned 90-180 degrees about the thigh or upper arm
+  for 5-20 frames: a solver's wrong twist, bone lengths kept), left/right leg or arm swaps (the
+  joints below the hips or shoulders traded for 3-30 frames) and one-joint jumps (10-30 cm off for
+  3-10 frames). Each returns the faulty (frame, joint) entries: those it moved FAULT_VISIBLE_CM or more.
 """
 
 from __future__ import annotations
@@ -19,9 +24,31 @@ import logging
 import numpy as np
 import numpy.typing as npt
 
-from .jointset import ROOT_JOINT
+from .jointset import MODEL_JOINTS, ROOT_JOINT
+from .rotations import axis_angle_to_matrix
 
 SEGMENT_FRAMES = 120
+#: A fault counts on the frames and joints it moves at least this far (cm): a flip of a straight
+#: limb, or a swap of legs side by side, moves little and is no fault a viewer sees.
+FAULT_VISIBLE_CM = 5.0
+#: Faults are this many frames apart at least, and this many per 1000 frames (at least one a take).
+FAULT_SPACING_FRAMES = 10
+FAULTS_PER_1000_FRAMES = 4.0
+#: (upper bone's start, its end, the joints below it) for each limb a flip turns
+FLIP_LIMBS = tuple(
+    tuple(MODEL_JOINTS.index(n) for n in names)
+    for names in (
+        ("rThigh", "rShin", "rFoot", "rFoot_end"),
+        ("lThigh", "lShin", "lFoot", "lFoot_end"),
+        ("rShldr", "rForeArm", "rHand", "rHand_end"),
+        ("lShldr", "lForeArm", "lHand", "lHand_end"),
+    )
+)
+#: the joints a swap trades: below the hips, and below the shoulders
+SWAP_PAIRS = tuple(
+    (tuple(MODEL_JOINTS.index("l" + n) for n in names), tuple(MODEL_JOINTS.index("r" + n) for n in names))
+    for names in (("Shin", "Foot", "Foot_end"), ("ForeArm", "Hand", "Hand_end"))
+)
 log = logging.getLogger(__name__)
 
 
@@ -140,3 +167,86 @@ def apply_missing(
 ) -> npt.NDArray[np.float64]:
     """Positions with the masked joints' coordinates replaced by ``fill`` (NaN; the paper's M ⊙ X uses 0)."""
     return np.where(missing_mask[..., None], fill, joint_positions)
+
+
+def fault_places(
+    n_frames: int, rng: np.random.Generator, min_frames: int, max_frames: int, per_1000_frames: float
+) -> list[tuple[int, int]]:
+    """(start, frames) of non-overlapping faults, FAULT_SPACING_FRAMES apart and clear of the take's
+    ends, as many as ``per_1000_frames`` asks (at least one where one fits)."""
+    wanted = max(1, int(round(per_1000_frames * n_frames / 1000.0)))
+    places: list[tuple[int, int]] = []
+    for _ in range(50 * wanted):  # draws until enough fit
+        if len(places) == wanted:
+            break
+        length = int(rng.integers(min_frames, max_frames + 1))
+        if n_frames - length - 2 * FAULT_SPACING_FRAMES <= 0:
+            break
+        start = int(rng.integers(FAULT_SPACING_FRAMES, n_frames - length - FAULT_SPACING_FRAMES + 1))
+        if all(start + length + FAULT_SPACING_FRAMES <= s or s + n + FAULT_SPACING_FRAMES <= start for s, n in places):
+            places.append((start, length))
+    return sorted(places)
+
+
+def _moved(before: npt.NDArray, after: npt.NDArray) -> npt.NDArray[np.bool_]:
+    return np.linalg.norm(after - before, axis=-1) >= FAULT_VISIBLE_CM
+
+
+def add_limb_flips(
+    joint_positions: npt.NDArray,
+    rng: np.random.Generator,
+    min_frames: int = 5,
+    max_frames: int = 20,
+    min_deg: float = 90.0,
+    max_deg: float = 180.0,
+    per_1000_frames: float = FAULTS_PER_1000_FRAMES,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Limb flips: for each fault a random limb's joints below its knee or elbow turned by a random
+    angle (either way) about the thigh or upper arm. Returns (positions, faulty (frames, joints))."""
+    out = np.array(joint_positions, dtype=np.float64, copy=True)
+    for start, length in fault_places(len(out), rng, min_frames, max_frames, per_1000_frames):
+        top, middle, *below = FLIP_LIMBS[int(rng.integers(len(FLIP_LIMBS)))]
+        angle = np.radians(rng.uniform(min_deg, max_deg)) * rng.choice([-1.0, 1.0])
+        span = slice(start, start + length)
+        axis = out[span, middle] - out[span, top]
+        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+        turn = axis_angle_to_matrix(axis, np.full(length, angle))  # (frames, 3, 3)
+        pivot = out[span, middle][:, None]
+        out[span, below] = np.einsum("fij,fkj->fki", turn, out[span, below] - pivot) + pivot
+    return out, _moved(joint_positions, out)
+
+
+def add_limb_swaps(
+    joint_positions: npt.NDArray,
+    rng: np.random.Generator,
+    min_frames: int = 3,
+    max_frames: int = 30,
+    per_1000_frames: float = FAULTS_PER_1000_FRAMES,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Left/right swaps: for each fault the legs' (or the arms') joints below the hips (shoulders)
+    traded between the sides. Returns (positions, faulty (frames, joints))."""
+    out = np.array(joint_positions, dtype=np.float64, copy=True)
+    for start, length in fault_places(len(out), rng, min_frames, max_frames, per_1000_frames):
+        left, right = SWAP_PAIRS[int(rng.integers(len(SWAP_PAIRS)))]
+        span = slice(start, start + length)
+        out[span, list(left)], out[span, list(right)] = out[span, list(right)], out[span, list(left)].copy()
+    return out, _moved(joint_positions, out)
+
+
+def add_joint_jumps(
+    joint_positions: npt.NDArray,
+    rng: np.random.Generator,
+    min_frames: int = 3,
+    max_frames: int = 10,
+    min_cm: float = 10.0,
+    max_cm: float = 30.0,
+    per_1000_frames: float = FAULTS_PER_1000_FRAMES,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """One-joint jumps: for each fault a random joint (never the root) moved by one offset of random
+    direction and length for its frames. Returns (positions, faulty (frames, joints))."""
+    out = np.array(joint_positions, dtype=np.float64, copy=True)
+    for start, length in fault_places(len(out), rng, min_frames, max_frames, per_1000_frames):
+        joint = int(rng.integers(1, out.shape[1]))
+        direction = rng.standard_normal(3)
+        out[start : start + length, joint] += direction / np.linalg.norm(direction) * rng.uniform(min_cm, max_cm)
+    return out, _moved(joint_positions, out)

@@ -12,7 +12,7 @@ from math import comb
 import numpy as np
 import numpy.typing as npt
 
-from .jointset import MODEL_PARENTS
+from .jointset import MODEL_JOINTS, MODEL_PARENTS
 from .normalize import bone_lengths
 from .rotations import lengths
 
@@ -132,3 +132,239 @@ def bone_length_violations(
     with np.errstate(invalid="ignore"):  # NaN positions or lengths are never violations
         off = np.abs(bone_lengths(joint_positions, parents) - rest) > tolerance * np.where(checked, rest, 0.0)
     return off & checked[None]
+
+
+# Faults: what a body cannot do. Each finder returns (frames, 22) True on the frames and joints of
+# a fault, which go in as missing for the model to fill (docs/RESULTS.md, "Faults", has the speeds
+# and turns measured on the training and validation takes that set these limits).
+
+#: A joint faster than this (m/s) is no motion: above every joint of the training and validation
+#: takes at every rate, below the dance takes' solver spins.
+FAULT_SPEED_MPS = 25.0
+#: ... and it must stand out from the joint's own steps over the take by this many robust deviations
+#: (as a spike does): in a take jittered all over, no one step is a fault.
+FAULT_THRESHOLD = 15.0
+#: A bone turning faster than this (degrees a second) while it keeps its length is a solver flip ...
+SPIN_LIMIT_DEG_S = 3600.0
+#: ... or more than this in one frame (at low rates a real fast turn fills much of a frame).
+SPIN_LIMIT_MAX_DEG = 75.0
+#: ... and moves the joint at least this far (cm).
+SPIN_MIN_CM = 5.0
+#: A step is a fault only if larger than this many times the joint's estimated jitter (jitter_cm):
+#: in a take jittered this much, what a fault would move is lost in the noise.
+FAULT_NOISE_MULTIPLE = 10.0
+#: A swap: the left and right limb are each nearer where the other was a frame before than this
+#: share of how far they moved, and moved at least SWAP_MIN_CM between them.
+SWAP_RATIO = 0.5
+SWAP_MIN_CM = 20.0
+#: A jump: one joint's step off its path (its velocity against the mean of its neighbours') at
+#: least JUMP_MIN_CM (more below JUMP_FULL_FPS, in proportion: real steps grow as the frames do) and
+#: JUMP_THRESHOLD robust deviations, not shared by its parent or children
+#: (more than JUMP_SHARED of it), undone within JUMP_MOST_FRAMES frames by a step back that leaves at
+#: most JUMP_RETURN of it.
+JUMP_MIN_CM = 5.0
+JUMP_FULL_FPS = 60.0
+JUMP_THRESHOLD = 8.0
+JUMP_SHARED = 0.5
+JUMP_RETURN = 0.5
+JUMP_MOST_FRAMES = 12
+#: A flip's step back comes within this many frames.
+FLIP_MOST_FRAMES = 24
+FLIP_RATE_POWER = 1.5
+#: A fault's entry and its exit at most this many frames apart make one fault, every frame between missing.
+FAULT_SPAN_FRAMES = 40
+#: The frames either side of a fault that go in as missing too (seconds): a spin slows into and out of its turn.
+FAULT_MARGIN_S = 0.08
+#: The limbs a swap exchanges: the joints below the hip and the shoulder, left and right.
+SWAP_LIMBS = (
+    (("lShin", "lFoot", "lFoot_end"), ("rShin", "rFoot", "rFoot_end")),
+    (("lForeArm", "lHand", "lHand_end"), ("rForeArm", "rHand", "rHand_end")),
+)
+FAULT_KINDS = ("fast", "spins", "swaps", "jumps")
+
+
+def descendants(parents: npt.NDArray[np.int64] = MODEL_PARENTS) -> npt.NDArray[np.bool_]:
+    """(joints, joints) True where the column joint is the row joint or below it."""
+    below = np.eye(len(parents), dtype=bool)
+    for j in range(len(parents)):  # parents come before their children
+        if parents[j] >= 0:
+            below[:, j] |= below[:, parents[j]]
+    return below
+
+
+def fault_spans(
+    events: npt.NDArray[np.bool_],  # (frames - 1, joints) on the steps between frames
+    margin_frames: int,
+    span_frames: int = FAULT_SPAN_FRAMES,
+) -> npt.NDArray[np.bool_]:
+    """(frames, joints) the frames of each fault: each run of events (steps at most two apart)
+    marks its frames; a run followed within ``span_frames`` by another (the fault's exit) marks
+    every frame from the first to the second; ``margin_frames`` more either side."""
+    n_frames = len(events) + 1
+    out = np.zeros((n_frames, events.shape[1]), dtype=bool)
+    for j in np.flatnonzero(events.any(axis=0)):  # loops over joints with events, then over their runs
+        steps = np.flatnonzero(events[:, j])
+        breaks = np.flatnonzero(np.diff(steps) > 2) + 1
+        starts, ends = steps[np.r_[0, breaks]], steps[np.r_[breaks - 1, len(steps) - 1]] + 1  # ends: frames
+        k = 0
+        while k < len(starts):
+            paired = k + 1 < len(starts) and starts[k + 1] - ends[k] <= span_frames
+            last = ends[k + 1] if paired else ends[k]
+            out[max(0, starts[k] - margin_frames) : min(n_frames, last + 1 + margin_frames), j] = True
+            k += 2 if paired else 1
+    return out
+
+
+def fast_joints(
+    joint_positions: npt.NDArray, fps: float, cm_per_unit: float = 1.0, noise_floor_cm: npt.NDArray | float = 0.0
+) -> npt.NDArray[np.bool_]:
+    """(frames - 1, joints) True on the steps where a joint moves faster than FAULT_SPEED_MPS, far
+    above its own steps and more than its ``noise_floor_cm`` (per joint)."""
+    step_cm = lengths(np.diff(joint_positions, axis=0)) * cm_per_unit
+    with np.errstate(invalid="ignore"):
+        return (step_cm * fps / 100.0 > FAULT_SPEED_MPS) & (step_cm > noise_floor_cm) & _standing_out(step_cm)
+
+
+def _standing_out(values: npt.NDArray, threshold: float = FAULT_THRESHOLD) -> npt.NDArray[np.bool_]:
+    """(rows, columns) True where a value is ``threshold`` robust deviations above its column's median."""
+    median = np.nan_to_num(column_medians(values))
+    spread = np.maximum(1.4826 * np.nan_to_num(column_medians(np.abs(values - median))), 1e-9)
+    with np.errstate(invalid="ignore"):
+        return (values - median) / spread > threshold
+
+
+def spinning_bones(
+    joint_positions: npt.NDArray,
+    fps: float,
+    cm_per_unit: float = 1.0,
+    noise_floor_cm: npt.NDArray | float = 0.0,
+    parents: npt.NDArray[np.int64] = MODEL_PARENTS,
+) -> npt.NDArray[np.bool_]:
+    """(frames - 1, joints) True on the steps where the bone to a joint from its parent turns faster
+    than the spin limit while its length holds (within BONE_LENGTH_TOLERANCE), far above its own
+    turns, and the turn moves the joint more than its ``noise_floor_cm`` and SPIN_MIN_CM."""
+    limit = np.radians(min(SPIN_LIMIT_DEG_S / fps, SPIN_LIMIT_MAX_DEG))
+    child = np.flatnonzero(np.asarray(parents) >= 0)
+    bones = joint_positions[:, child] - joint_positions[:, np.asarray(parents)[child]]
+    size = lengths(bones)
+    before, after = bones[:-1], bones[1:]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cosine = np.einsum("fjk,fjk->fj", before, after) / (size[:-1] * size[1:])
+        held = np.abs(size[1:] - size[:-1]) <= BONE_LENGTH_TOLERANCE * np.maximum(size[1:], size[:-1])
+        angle = np.arccos(np.clip(cosine, -1.0, 1.0))
+        moved_cm = lengths(after - before) * cm_per_unit
+        floor = np.maximum(SPIN_MIN_CM, np.broadcast_to(noise_floor_cm, (joint_positions.shape[1],))[child])
+        turning = (angle > limit) & held & (moved_cm > floor) & _standing_out(angle)
+    out = np.zeros((len(joint_positions) - 1, joint_positions.shape[1]), dtype=bool)
+    out[:, child] = turning
+    return out
+
+
+def swapped_limbs(
+    joint_positions: npt.NDArray, cm_per_unit: float = 1.0, noise_floor_cm: npt.NDArray | float = 0.0
+) -> npt.NDArray[np.bool_]:
+    """(frames - 1, joints) True on the steps where a left limb and its right one trade places (each
+    nearer where the other was than SWAP_RATIO of how far they moved, which is more than
+    SWAP_MIN_CM and the limbs' joints' ``noise_floor_cm`` together), on both limbs' joints."""
+    floors = np.broadcast_to(noise_floor_cm, (joint_positions.shape[1],))
+    out = np.zeros((len(joint_positions) - 1, joint_positions.shape[1]), dtype=bool)
+    for left_names, right_names in SWAP_LIMBS:
+        left, right = [np.array([MODEL_JOINTS.index(n) for n in side]) for side in (left_names, right_names)]
+        now_l, now_r = joint_positions[:-1, left], joint_positions[:-1, right]
+        next_l, next_r = joint_positions[1:, left], joint_positions[1:, right]
+        same = (lengths(next_l - now_l) + lengths(next_r - now_r)).sum(axis=1)
+        cross = (lengths(next_l - now_r) + lengths(next_r - now_l)).sum(axis=1)
+        with np.errstate(invalid="ignore"):
+            least = max(SWAP_MIN_CM, float(floors[np.r_[left, right]].sum()))
+            swap = (cross < SWAP_RATIO * same) & (same * cm_per_unit >= least)
+        out[:, np.r_[left, right]] |= swap[:, None]
+    return out
+
+
+def jumping_joints(
+    joint_positions: npt.NDArray, fps: float, cm_per_unit: float = 1.0, parents: npt.NDArray[np.int64] = MODEL_PARENTS
+) -> npt.NDArray[np.bool_]:
+    """(frames, joints) True on the frames where one joint has left its path for a few frames: a
+    step off it (see JUMP_*), its parent and children not stepping with it, and a step back."""
+    parents = np.asarray(parents)
+    neighbours = [np.r_[parents[j], np.flatnonzero(parents == j)] for j in range(len(parents))]
+    return _stepped_off(joint_positions, fps, cm_per_unit, JUMP_MOST_FRAMES, neighbours, 1.0)
+
+
+def flipped_bones(
+    joint_positions: npt.NDArray, fps: float, cm_per_unit: float = 1.0, parents: npt.NDArray[np.int64] = MODEL_PARENTS
+) -> npt.NDArray[np.bool_]:
+    """(frames, joints) True on the frames where the bone to a joint from its parent has turned off
+    its path for a while: a step of the joint about its parent (see JUMP_*), and a step back within
+    FLIP_MOST_FRAMES (a solver's wrong twist turns the limb below and turns it back)."""
+    parents = np.asarray(parents)
+    bones = np.zeros_like(np.asarray(joint_positions, dtype=np.float64))
+    child = parents >= 0
+    bones[:, child] = joint_positions[:, child] - joint_positions[:, parents[child]]
+    return _stepped_off(bones, fps, cm_per_unit, FLIP_MOST_FRAMES, None, FLIP_RATE_POWER)
+
+
+def _stepped_off(values, fps: float, cm_per_unit: float, most_frames: int, neighbours, power) -> npt.NDArray[np.bool_]:
+    """(frames, joints) the frames between a step of a joint's ``values`` (frames, joints, 3) off
+    their path and the step back that undoes it within ``most_frames``; with ``neighbours`` (per
+    joint, the joints whose steps must be smaller) only steps that those do not share."""
+    n_frames, n_joints = values.shape[:2]
+    out = np.zeros((n_frames, n_joints), dtype=bool)
+    if n_frames < 6:
+        return out
+    velocity = np.diff(np.asarray(values, dtype=np.float64), axis=0)
+    step = np.zeros_like(velocity)
+    step[1:-1] = velocity[1:-1] - (velocity[:-2] + velocity[2:]) / 2  # an entry: its size; elsewhere small
+    size = lengths(step)
+    with np.errstate(invalid="ignore"):
+        large = size * cm_per_unit >= JUMP_MIN_CM * max(1.0, JUMP_FULL_FPS / fps) ** power
+    candidate = large & _standing_out(size, JUMP_THRESHOLD)
+    for j in np.flatnonzero(candidate[:, 1:].any(axis=0)) + 1:  # loops over joints with candidates, then over them
+        alone = candidate[:, j]
+        if neighbours is not None:
+            alone = alone & np.all(size[:, neighbours[j]] <= JUMP_SHARED * size[:, j : j + 1], axis=1)
+        steps = np.flatnonzero(alone)
+        k = 0
+        while k < len(steps):
+            a = steps[k]
+            later = steps[(steps >= a + 2) & (steps <= a + most_frames)]
+            back = [
+                b for b in later
+                if lengths(step[a, j] + step[b, j]) <= JUMP_RETURN * max(size[a, j], size[b, j])
+            ]  # fmt: skip
+            if back:
+                out[a + 1 : back[0] + 1, j] = True
+                k = int(np.searchsorted(steps, back[0], side="right"))
+            else:
+                k += 1
+    return out
+
+
+def find_faults(
+    joint_positions: npt.NDArray,  # (frames, 22, 3), NaN where missing
+    fps: float,
+    cm_per_unit: float = 1.0,
+) -> dict[str, npt.NDArray[np.bool_]]:
+    """Kind (FAULT_KINDS) -> (frames, 22) the frames and joints of each kind of fault: joints too
+    fast, bones spinning (the joint and those below it), left and right limbs swapped, one joint
+    jumped off for a few frames."""
+    margin = int(round(FAULT_MARGIN_S * fps))
+    floor = FAULT_NOISE_MULTIPLE * np.nan_to_num(jitter_cm(joint_positions, cm_per_unit))  # (joints,) cm
+    below = descendants().astype(np.uint8)
+    spins = (spinning_bones(joint_positions, fps, cm_per_unit, floor).astype(np.uint8) @ below) > 0
+    flips = (flipped_bones(joint_positions, fps, cm_per_unit).astype(np.uint8) @ below) > 0  # with what hangs below
+    return {
+        "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin),
+        "spins": fault_spans(spins, margin) | widened(flips, margin),
+        "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), margin),
+        "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit), margin),
+    }
+
+
+def widened(mask: npt.NDArray[np.bool_], frames: int) -> npt.NDArray[np.bool_]:
+    """(frames, joints) ``mask`` with ``frames`` more either side of each run."""
+    if frames <= 0:
+        return mask
+    padded = np.pad(mask.astype(np.int64), ((frames + 1, frames), (0, 0)))
+    total = np.cumsum(padded, axis=0)
+    return (total[2 * frames + 1 :] - total[: -2 * frames - 1]) > 0

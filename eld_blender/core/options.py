@@ -67,6 +67,11 @@ class DenoiseOptions:
         True, "Fill Gaps", "Missing keys, NaN keys, spikes and stretched bones go in as missing, for the model to fill",
         flag="--no-fill-gaps", help="refuse missing and NaN keys",
     )  # fmt: skip
+    repair_faults: bool = _option(
+        True, "Repair Faults", "What a body cannot do goes in as missing, for the model to fill: joints faster than "
+        "25 m/s, bones spinning, left and right limbs swapped, a joint jumping off for a few frames",
+        flag="--no-fault-repair", help="keep what a body cannot do (too fast, spinning, swapped, jumping) as it is",
+    )  # fmt: skip
     enforce_bone_lengths: bool = _option(
         True, "Enforce Bone Lengths", "Put cleaned joints back at the rest pose's bone lengths",
         flag="--no-bone-lengths", help="do not enforce rest lengths",

@@ -100,12 +100,36 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
                 raise ValueError("the root joint is missing in every frame")
             continue
         parent = int(MODEL_PARENTS[j]) if mode == "chain" and j != ROOT_JOINT else -1
-        base = out[:, parent] if parent >= 0 and np.isfinite(out[:, parent]).all() else 0.0
-        offset = out[:, j] - base
+        if parent >= 0 and np.isfinite(out[:, parent]).all():
+            out[:, j] = turned_between(out[:, j] - out[:, parent], known) + out[:, parent]
+            continue
         for axis in range(3):
-            offset[:, axis] = np.interp(frames, frames[known], offset[known, axis])
-        out[:, j] = offset + base
+            out[:, j, axis] = np.interp(frames, frames[known], out[known, j, axis])
     return out
+
+
+def turned_between(offsets: npt.NDArray, known: npt.NDArray[np.bool_]) -> npt.NDArray[np.float64]:
+    """(frames, 3) ``offsets`` from a parent with the unknown frames filled from the known ones either
+    side: the direction turned between them (slerp), the length in proportion; held beyond the first
+    and last known frame. A bone that turns through a gap keeps its length instead of shrinking
+    through its parent, as a straight line between its ends would; it is straight where an end has
+    no direction (zero length) or the two point opposite ways."""
+    frames = np.arange(len(offsets))
+    seen = np.flatnonzero(known)
+    before = seen[np.clip(np.searchsorted(seen, frames, side="right") - 1, 0, len(seen) - 1)]
+    after = seen[np.clip(np.searchsorted(seen, frames, side="left"), 0, len(seen) - 1)]
+    t = np.where(after > before, (frames - before) / np.maximum(after - before, 1), 0.0)[:, None]
+    start, end = offsets[before], offsets[after]
+    start_length, end_length = (np.linalg.norm(v, axis=-1, keepdims=True) for v in (start, end))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        start_dir, end_dir = start / start_length, end / end_length
+        angle = np.arccos(np.clip(np.sum(start_dir * end_dir, axis=-1, keepdims=True), -1.0, 1.0))
+        sine = np.sin(angle)
+        turned = (np.sin((1 - t) * angle) * start_dir + np.sin(t * angle) * end_dir) / sine
+        turned *= (1 - t) * start_length + t * end_length
+    straight = (1 - t) * start + t * end
+    usable = (sine > 1e-3) & (start_length > 1e-9) & (end_length > 1e-9)
+    return np.where(known[:, None], offsets, np.where(usable, turned, straight))
 
 
 def heading_yaw(joint_positions: npt.NDArray) -> float:

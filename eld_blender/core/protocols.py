@@ -18,7 +18,16 @@ import numpy as np
 from .bvh import read_bvh
 from .cleanup import detect_faults
 from .cmu import CMU_LEAD_IN_FRAMES
-from .corruption import add_jitter_cm, add_jitter_snr, add_spikes, gap_mask, random_occlusion_mask
+from .corruption import (
+    add_jitter_cm,
+    add_jitter_snr,
+    add_joint_jumps,
+    add_limb_flips,
+    add_limb_swaps,
+    add_spikes,
+    gap_mask,
+    random_occlusion_mask,
+)
 from .geometry import motion_from_pose, solve_pose
 from .jointset import (
     CMU_BVH_JOINT_MAP,
@@ -35,7 +44,7 @@ from .skeleton import Motion, local_transforms
 @dataclass(frozen=True)
 class Protocol:
     name: str
-    kind: str  # snr | gap | jitter_cm | spikes | occlusion
+    kind: str  # snr | gap | jitter_cm | spikes | occlusion | one of FAULTS
     snr_db: float | None = None
     gap_frames: int | None = None
     sigma_cm: float | None = None
@@ -52,6 +61,10 @@ PROTOCOLS = [
     Protocol("spikes", "spikes", sigma_cm=0.5),
     Protocol("occlusion", "occlusion", sigma_cm=0.5),
 ]
+#: The synthetic faults (core.corruption), each on 0.5 cm of jitter: scored for what the add-on finds
+#: and how it repairs it, apart from the protocols above.
+FAULTS = {"flips": add_limb_flips, "swaps": add_limb_swaps, "jumps": add_joint_jumps}
+FAULT_PROTOCOLS = [Protocol(name, name, sigma_cm=0.5) for name in FAULTS]
 SOURCE_FPS = 120.0  # the BVH Frame Time 0.00833333 reads 120.00005
 
 
@@ -78,6 +91,12 @@ def motion_at_rate(motion: Motion, fps: float) -> Motion:
 
 
 def protocol_corruption(positions: np.ndarray, protocol: Protocol, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(noisy positions, NaN where missing; the missing mask)."""
+    return protocol_faults(positions, protocol, seed)[:2]
+
+
+def protocol_faults(positions: np.ndarray, protocol: Protocol, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(noisy positions, NaN where missing; the missing mask; the (frames, joints) a fault moved)."""
     rng = np.random.default_rng(seed)
     n_frames, n_joints = positions.shape[:2]
     missing = np.zeros((n_frames, n_joints), bool)
@@ -91,7 +110,11 @@ def protocol_corruption(positions: np.ndarray, protocol: Protocol, seed: int) ->
         noisy, _ = add_spikes(noisy, rng, rate=0.005, magnitude_cm=20.0)
     elif protocol.kind == "occlusion":
         missing = random_occlusion_mask(n_frames, n_joints, rng, 2.0, 5, 60)
-    return np.where(missing[..., None], np.nan, noisy), missing
+    faults = np.zeros((n_frames, n_joints), bool)
+    if protocol.kind in FAULTS:
+        faulty, faults = FAULTS[protocol.kind](positions, rng)
+        noisy = noisy + (faulty - positions)
+    return np.where(missing[..., None], np.nan, noisy), missing, faults
 
 
 @dataclass
@@ -128,7 +151,9 @@ def clean_rigged(case: RiggedCase, denoiser) -> np.ndarray:
     planted feet held -> rotations solved from the noisy pose -> joints (frames, 22, 3) cm."""
     translations, rotations = local_transforms(case.noisy)
     positions = skeleton_model_positions(case.noisy.skeleton, rotations, translations, CMU_BVH_JOINT_MAP)
-    missing = addon_missing(positions, case.missing, denoiser, case.rest_lengths, check_bone_lengths=True)
+    missing = addon_missing(
+        positions, case.missing, denoiser, case.rest_lengths, case.noisy.fps, check_bone_lengths=True
+    )
     cleaned = addon_denoise(denoiser, positions, missing, case.rest_lengths, case.noisy.fps)
     resolved = CMU_BVH_JOINT_MAP.resolve(case.noisy.skeleton.joint_names)
     new_rot, new_trans = solve_pose(case.noisy.skeleton, rotations, translations, cleaned, resolved)
@@ -139,16 +164,20 @@ def take_seed(name: str, protocol: Protocol) -> int:
     return zlib.crc32(f"{name}/{protocol.name}".encode())
 
 
-def addon_missing(positions, missing, denoiser, rest_lengths, check_bone_lengths=False) -> np.ndarray:
-    """What the add-on hands its model as missing (Fill Gaps, on by default): the lost joints and
-    the spikes it detects. Its other check, bones off their rest length by 10%, is for rigs (where
-    bones are rigid unless translation keys stretch them): a rigged take turns it on, and the
-    protocols leave it out, since they jitter free joint positions and every short bone would fail it."""
+def addon_missing(positions, missing, denoiser, rest_lengths, fps, check_bone_lengths=False) -> np.ndarray:
+    """What the add-on hands its model as missing (Fill Gaps and Repair Faults, on by default): the
+    lost joints, the spikes it detects and the faults of what a body cannot do, at the take's
+    ``fps``. Fill Gaps' other check, bones off their rest length by 10%, is for rigs (where bones
+    are rigid unless translation keys stretch them): a rigged take turns it on, and the protocols
+    leave it out, since they jitter free joint positions and every short bone would fail it."""
+    return missing | addon_faults(positions, missing, denoiser, rest_lengths, fps, check_bone_lengths)
+
+
+def addon_faults(positions, missing, denoiser, rest_lengths, fps, check_bone_lengths=False) -> np.ndarray:
+    """(frames, 22) the faults alone that :func:`addon_missing` adds (spikes and stretched bones among them)."""
     cm_per_unit = 1.0 / denoiser.body_scale(rest_lengths)
-    spikes, stretched = detect_faults(
-        positions, missing, rest_lengths, cm_per_unit, check_bone_lengths=check_bone_lengths
-    )
-    return missing | spikes | stretched
+    found = detect_faults(positions, missing, rest_lengths, cm_per_unit, check_bone_lengths=check_bone_lengths, fps=fps)
+    return np.logical_or.reduce(list(found.values()))
 
 
 def addon_denoise(denoiser, positions, missing, rest_lengths, fps, gate: bool = True, feet: bool = True) -> np.ndarray:

@@ -56,10 +56,12 @@ def test_fill_gaps_faults_leave_known_missing_joints_alone_and_can_skip_the_bone
     noisy[50:60, 7] += np.array([0.0, 8.0, 0.0])  # a stretched elbow
     missing = np.zeros(planted.shape, bool)
     missing[:, 3] = True  # the neck lost throughout
-    spikes, stretched = detect_faults(noisy, missing, rest, threads=2)
+    found = detect_faults(noisy, missing, rest, threads=2)
+    spikes, stretched = found["spikes"], found["stretched"]
+    assert set(found) == {"spikes", "stretched"}  # no rate given: no faults looked for
     assert (spikes & planted).sum() >= 0.9 * (planted & ~missing).sum()  # 31 of 33 here
     assert not (spikes & missing).any() and not (stretched & missing).any()
     assert stretched[50:60, 7].all()
-    spikes_only, none = detect_faults(noisy, missing, rest, check_bone_lengths=False)
-    np.testing.assert_array_equal(spikes_only, spikes)
-    assert not none.any()
+    only = detect_faults(noisy, missing, rest, check_bone_lengths=False)
+    np.testing.assert_array_equal(only["spikes"], spikes)
+    assert not only["stretched"].any()

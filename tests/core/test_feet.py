@@ -108,7 +108,7 @@ def cleanups(cmu_dir):
             rest = bone_lengths(truth[:1])[0]
             for name in ("jitter1cm", "snr20"):
                 noisy, missing = protocol_corruption(truth, protocols[name], take_seed(take, protocols[name]))
-                given = addon_missing(noisy, missing, model, rest)
+                given = addon_missing(noisy, missing, model, rest, fps)
                 held, plain = (addon_denoise(model, noisy, given, rest, fps, feet=feet) for feet in (True, False))
                 out[take, fps, name] = truth, held, plain
     return out

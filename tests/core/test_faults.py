@@ -1,0 +1,113 @@
+"""Faults, what a body cannot do: found on the synthetic fault suite, never on clean motion of any
+kind, and repaired by the model on the test subjects' takes (real CMU data)."""
+
+import numpy as np
+import pytest
+
+from eld_blender.core.cleanup import detect_faults, fault_counts, fault_runs
+from eld_blender.core.cmu import take_model_positions
+from eld_blender.core.corruption import FAULT_VISIBLE_CM, add_joint_jumps, add_limb_flips, add_limb_swaps, fault_places
+from eld_blender.core.detect import FAULT_KINDS, FAULT_SPEED_MPS, descendants, fault_spans, find_faults
+from eld_blender.core.jointset import MODEL_JOINTS, MODEL_PARENTS
+from eld_blender.core.normalize import bone_lengths
+from eld_blender.core.protocols import FAULT_PROTOCOLS, positions_at_rate, protocol_faults, take_seed
+from eld_blender.core.rotations import lengths
+
+#: the test subjects' takes of each kind of motion: walk, run, boxing, everyday, a dance with no solver spin
+TEST_TAKES = ["02_01.bvh", "02_03.bvh", "02_05.bvh.gz", "02_10.bvh.gz", "05_03.bvh"]
+#: fast motion from the training subjects (the limits were set above it): martial-arts kicks and strikes
+FAST_TAKES = ["135_martial-acrnn04.bvh.gz", "135_martial-acrnn06.bvh.gz", "135_martial-acrnn07.bvh.gz"]
+
+
+def _flagged(found: dict) -> np.ndarray:
+    return np.logical_or.reduce([found[kind] for kind in FAULT_KINDS])
+
+
+@pytest.fixture(scope="module")
+def takes(cmu_dir):
+    return {name: take_model_positions(cmu_dir / name)[0] for name in TEST_TAKES + FAST_TAKES}
+
+
+@pytest.mark.parametrize("fps", [24.0, 30.0, 60.0, 120.0])
+def test_clean_motion_of_every_kind_has_no_faults(takes, fps):
+    """Fast is not faulty: no frame of a clean walk, run, boxing, everyday, dance or martial-arts take
+    is taken for a fault, at any rate."""
+    for name, positions in takes.items():
+        at_rate = positions_at_rate(positions, fps)
+        found = find_faults(at_rate, fps)
+        assert not _flagged(found).any(), (name, {k: fault_runs(v.any(axis=1)) for k, v in found.items() if v.any()})
+
+
+@pytest.mark.parametrize(("fps", "least"), [(120.0, 0.95), (60.0, 0.9)])
+def test_the_fault_suite_is_found(takes, fps, least):
+    """Flips, swaps and jumps on 0.5 cm of jitter: at 120 fps at least 95% of their faulty
+    joint-frames go in as missing (90% at 60 fps), on the test subjects' takes."""
+    for protocol in FAULT_PROTOCOLS:
+        hit = total = 0
+        for name in TEST_TAKES:
+            truth = positions_at_rate(takes[name], fps)
+            noisy, _, faults = protocol_faults(truth, protocol, take_seed(name, protocol))
+            found = detect_faults(noisy, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=fps)
+            hit += int((_flagged(found) & faults).sum())
+            total += int(faults.sum())
+        assert total > 50, protocol.name
+        assert hit >= least * total, (protocol.name, hit, total)
+
+
+def test_faults_are_seeded_apart_and_move_what_they_say(takes):
+    """Each corruption is the same for the same seed, its faults do not overlap, flips and swaps keep
+    every bone's length, and the faulty entries are exactly those moved FAULT_VISIBLE_CM or more."""
+    truth = takes["02_01.bvh"]
+    places = fault_places(len(truth), np.random.default_rng(0), 3, 30, 20.0)
+    assert len(places) == round(20.0 * len(truth) / 1000) and places[0][0] >= 10 and sum(places[-1]) <= len(truth) - 10
+    assert all(a + n + 10 <= b for (a, n), (b, _) in zip(places, places[1:], strict=False))
+    for corrupt in (add_limb_flips, add_limb_swaps, add_joint_jumps):
+        once, faults = corrupt(truth, np.random.default_rng(4))
+        again, _ = corrupt(truth, np.random.default_rng(4))
+        np.testing.assert_array_equal(once, again)
+        moved = lengths(once - truth)
+        np.testing.assert_array_equal(faults, moved >= FAULT_VISIBLE_CM)
+        assert faults.any() and (moved[~faults] < FAULT_VISIBLE_CM).all()
+        if corrupt is add_limb_flips:
+            np.testing.assert_allclose(bone_lengths(once), bone_lengths(truth), atol=1e-9)
+        if corrupt is add_joint_jumps:  # one joint at a time, 10-30 cm
+            assert (faults.sum(axis=1) <= 1).all() and moved[faults].max() <= 30.0 + 1e-9
+
+
+def test_a_swap_is_found_on_both_limbs_for_its_frames(takes):
+    truth = takes["02_01.bvh"].copy()
+    left = [MODEL_JOINTS.index(n) for n in ("lShin", "lFoot", "lFoot_end")]
+    right = [MODEL_JOINTS.index(n) for n in ("rShin", "rFoot", "rFoot_end")]
+    noisy = truth.copy()
+    noisy[300:312, left], noisy[300:312, right] = truth[300:312, right], truth[300:312, left]
+    swaps = find_faults(noisy, 120.0)["swaps"]
+    assert swaps[300:312][:, left + right].all()
+    assert fault_runs(swaps.any(axis=1)) == [(289, 322)]  # the swap, the frames of its steps and 0.08 s more
+
+
+def test_a_joint_too_fast_is_found_from_entry_to_exit():
+    """A joint moving faster than the limit for a few frames and back is one fault, every frame
+    between its two fast steps missing; one fast step alone marks its own frames."""
+    events = np.zeros((99, 2), bool)
+    events[[20, 21, 30], 0] = True  # an entry over two steps, an exit
+    events[70, 1] = True
+    spans = fault_spans(events, margin_frames=1)
+    assert fault_runs(spans[:, 0]) == [(19, 32)] and fault_runs(spans[:, 1]) == [(69, 72)]
+    assert FAULT_SPEED_MPS == 25.0
+
+
+def test_a_spun_bone_takes_what_hangs_from_it():
+    below = descendants(MODEL_PARENTS)
+    shin = MODEL_JOINTS.index("rShin")
+    assert {MODEL_JOINTS[j] for j in np.flatnonzero(below[shin])} == {"rShin", "rFoot", "rFoot_end"}
+
+
+def test_the_summary_counts_faults_by_kind(takes):
+    truth = takes["02_01.bvh"]
+    noisy, faults = add_limb_swaps(truth, np.random.default_rng(2))
+    found = detect_faults(noisy, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=120.0)
+    counts = fault_counts(found)
+    assert counts["faults_found"]["swaps"] == len(fault_runs(faults.any(axis=1)))
+    assert counts["fault_frames_repaired"] >= faults.any(axis=1).sum()
+    clean = fault_counts(detect_faults(truth, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=120.0))
+    assert clean == {"faults_found": dict.fromkeys(FAULT_KINDS, 0), "fault_frames_repaired": 0}
