@@ -28,8 +28,10 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import binary_dilation
 
+from eld_blender.core.cleanup import detect_faults
 from eld_blender.core.cmu import read_index, take_model_positions
 from eld_blender.core.contacts import FOOT_POINTS, contact_frames, foot_contacts, point_floor_cm
+from eld_blender.core.detect import FAULT_KINDS
 from eld_blender.core.jointset import (
     CMU_BVH_JOINT_MAP,
     LEFT_KNEE,
@@ -40,6 +42,7 @@ from eld_blender.core.jointset import (
 from eld_blender.core.metrics import contact_slides_cm, floor_depths_cm
 from eld_blender.core.normalize import bone_lengths
 from eld_blender.core.protocols import (
+    FAULT_PROTOCOLS,
     PROTOCOLS,
     SOURCE_FPS,
     Protocol,
@@ -49,6 +52,7 @@ from eld_blender.core.protocols import (
     decimation,
     positions_at_rate,
     protocol_corruption,
+    protocol_faults,
     rigged_case,
     take_seed,
 )
@@ -358,6 +362,60 @@ def evaluate_rate(
     ] + contacts
 
 
+def evaluate_faults(takes, fps: float, denoiser, glitches: dict, clean_takes=None) -> list[dict]:
+    """The fault suite (core.protocols.FAULT_PROTOCOLS) at ``fps``, through the add-on's path: per
+    protocol and motion type the share of the faulty joint-frames (those a fault moved 5 cm or more)
+    that went in as missing (recall), and the RMSE on them of the add-on's repair, of linear
+    interpolation over what it found, and of the input. Then protocol ``faults_clean``: the frames of
+    the clean takes (``clean_takes``, default ``takes``; those whose reference has a capture glitch
+    left out) where a fault was found (false alarms). Frames whose reference is a glitch are not scored."""
+    sums: dict[tuple, dict] = {}
+    for protocol in FAULT_PROTOCOLS:
+        for name, _subject, motion_type, truth, _f in takes:
+            noisy, missing, faults = protocol_faults(truth, protocol, take_seed(name, protocol))
+            rest = bone_lengths(truth[:1])[0]
+            given = addon_missing(noisy, missing, denoiser, rest, fps)
+            plain, share, _ = denoiser.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
+            repaired = denoiser.hold_feet(plain, share, rest, fps)
+            linear = baselines.linear_fill(np.where(given[..., None], np.nan, noisy))
+            scored = faults & ~glitches[name][:, None]
+            for group in (motion_type, "all"):
+                total = sums.setdefault(
+                    (protocol.name, group), dict.fromkeys(("faulty", "found", "eld", "linear", "noisy"), 0.0)
+                )
+                total["faulty"] += int(scored.sum())
+                total["found"] += int((given & scored).sum())
+                for method, estimate in (("eld", repaired), ("linear", linear), ("noisy", noisy)):
+                    total[method] += float(np.sum((estimate - truth)[scored] ** 2))
+    records = []
+    for (pname, group), total in sums.items():
+        n = 3 * total["faulty"]
+        rmse = {m: float(np.sqrt(total[m] / n)) if n else None for m in ("eld", "linear", "noisy")}
+        records.append(dict(
+            protocol=f"faults_{pname}", fps=fps, motion_type=group, method="eld", faulty=int(total["faulty"]),
+            recall=total["found"] / total["faulty"] if total["faulty"] else None, rmse_faulty_cm=rmse["eld"],
+            linear_rmse_faulty_cm=rmse["linear"], noisy_rmse_faulty_cm=rmse["noisy"],
+        ))  # fmt: skip
+    alarms: dict[tuple, list[int]] = {}
+    for name, subject, motion_type, truth, _f in clean_takes or takes:
+        if glitches[name].any():
+            continue
+        rest = bone_lengths(truth[:1])[0]
+        found = detect_faults(truth, np.zeros(truth.shape[:2], bool), rest, 1.0 / denoiser.body_scale(rest), fps=fps)
+        flagged = np.logical_or.reduce([found[kind] for kind in FAULT_KINDS]).any(axis=1)
+        split = "test" if subject in SPLIT["test"] else "train/val"
+        for group in (motion_type, "all"):
+            counts = alarms.setdefault((split, group), [0, 0])
+            counts[0] += int(flagged.sum())
+            counts[1] += len(truth)
+    records += [
+        dict(protocol="faults_clean", fps=fps, motion_type=group, split=split, method="eld", false_alarm_frames=k,
+             frames=n, false_alarm_share=k / n)
+        for (split, group), (k, n) in alarms.items()
+    ]  # fmt: skip
+    return records
+
+
 def evaluate_rigged(paths, fps: float, params: dict, denoiser, glitches: dict) -> list[dict]:
     """The rigged path (the corruption baked into bone rotations, as a user's armature has it) at
     ``fps``: the noisy rig's joints, the tuned classical filters on them, and the add-on's cleanup.
@@ -404,11 +462,17 @@ def evaluate(args) -> list[dict]:
     )
     records, figure = [], []
     rigged_paths = [(Path(args.data) / name, motion_type) for name, _s, motion_type, _p, _f in takes]
+    every = takes if args.quick else load_takes(args.data, None, False)  # false alarms: every subject's clean takes
     for fps in rates:
         at_rate = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in takes]
-        glitches = {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in takes}
+        glitches = {n: glitches_at_rate(p, fps) for n, _s, _m, p, _f in every}
         figure_or_none = figure if fps == SOURCE_FPS else None
         records += evaluate_rate(at_rate, fps, protocols, params[fps], models, glitches, figure_or_none)
+        if "eld" in models:
+            start = time.time()
+            clean = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in every]
+            records += evaluate_faults(at_rate, fps, models["eld"][0], glitches, clean)
+            print(f"  {rate_key(fps)} fps faults: {time.time() - start:.1f} s", flush=True)
         if "eld" in models and decimation(fps) and not args.quick:
             start = time.time()
             records += evaluate_rigged(rigged_paths, fps, params[fps], models["eld"][0], glitches)

@@ -365,7 +365,7 @@ def at_source_rate(records: list[dict]) -> list[dict]:
     """The records of the paper's protocols at 120 fps (records from before the rates count as 120)."""
     return [
         r for r in records if r.get("fps", 120.0) == 120.0 and r["protocol"] not in ("clean", "second_pass")
-        and not r["protocol"].startswith(("rigged_", "contacts_"))
+        and not r["protocol"].startswith(("rigged_", "contacts_", "faults_"))
     ]  # fmt: skip
 
 
@@ -399,7 +399,7 @@ def rates_section(records: list[dict]) -> str:
         protocols = [
             p
             for p in dict.fromkeys(k[0] for k in idx)
-            if p not in ("clean", "second_pass") and not p.startswith("contacts_")
+            if p not in ("clean", "second_pass") and not p.startswith(("contacts_", "faults_"))
         ]
         lines += [
             f"### {fps:g} fps",
@@ -540,6 +540,61 @@ def feet_section(records: list[dict]) -> str:
     return "\n".join([*lines, ""]) + "\n"
 
 
+#: Issue 19's targets for the fault suite, fixed before the numbers were seen: the add-on finds this
+#: share of the faulty joint-frames, takes at most FALSE_ALARM_SHARE of a clean take's frames for
+#: faults, and repairs the faulty frames to at most REPAIR_SHARE of linear interpolation's RMSE over
+#: what it found.
+RECALL_TARGET = 0.95
+FALSE_ALARM_SHARE = 0.001
+REPAIR_SHARE = 0.5
+
+
+def faults_section(records: list[dict]) -> str:
+    """The fault suite (Repair Faults) per rate and protocol, and its false alarms on clean takes."""
+    found = [r for r in records if r["protocol"].startswith("faults_") and r["protocol"] != "faults_clean"]
+    if not found:
+        return ""
+    lines = [
+        "## Faults: what a body cannot do, found and repaired (Repair Faults)",
+        "",
+        "The fault suite (`core/corruption.py`) on the test takes with 0.5 cm of jitter: limb flips (the joints "
+        "below a knee or elbow turned 90-180 degrees about the thigh or upper arm for 5-20 frames), left/right "
+        "leg or arm swaps (3-30 frames) and one-joint jumps (10-30 cm for 3-10 frames), through the add-on's "
+        "path. Faulty joint-frames: those a fault moved 5 cm or more. Recall: the share of them that went in as "
+        "missing. RMSE (cm) on them: the add-on's repair, linear interpolation over what it found, the input. "
+        f"Targets: recall at least {RECALL_TARGET:g}, repair at most {REPAIR_SHARE:g}x linear.",
+        "",
+        "| rate | protocol | faulty joint-frames | recall (lowest motion) | RMSE: eld, linear, input | eld / linear |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in (r for r in found if r["motion_type"] == "all"):
+        motions = [
+            m for m in found if m["protocol"] == r["protocol"] and m["fps"] == r["fps"] and m["motion_type"] != "all"
+        ]
+        low = min((m for m in motions if m["recall"] is not None), key=lambda m: m["recall"], default=None)
+        worst = f" ({low['motion_type']} {low['recall']:.3f})" if low else ""
+        ratio = r["rmse_faulty_cm"] / r["linear_rmse_faulty_cm"] if r["linear_rmse_faulty_cm"] else None
+        lines.append(
+            f"| {r['fps']:g} fps | {r['protocol'].removeprefix('faults_')} | {r['faulty']} | {_fmt(r['recall'], 3)}"
+            f"{worst} | {_fmt(r['rmse_faulty_cm'])}, {_fmt(r['linear_rmse_faulty_cm'])}, "
+            f"{_fmt(r['noisy_rmse_faulty_cm'])} | {_fmt(ratio)} |"
+        )
+    lines += [
+        "",
+        f"False alarms: frames of the clean takes (every subject; takes whose reference has a capture glitch left "
+        f"out) where a fault was found. Target: at most {FALSE_ALARM_SHARE:.1%} of the frames of every motion type.",
+        "",
+        "| rate | subjects | motion | frames taken for faults | share |",
+        "|---|---|---|---|---|",
+    ]
+    for r in (r for r in records if r["protocol"] == "faults_clean"):
+        lines.append(
+            f"| {r['fps']:g} fps | {r['split']} | {r['motion_type']} | {r['false_alarm_frames']} of {r['frames']} | "
+            f"{r['false_alarm_share']:.2%} |"
+        )
+    return "\n".join([*lines, ""]) + "\n"
+
+
 def training_records() -> dict[str, dict]:
     """name -> config_name, training settings and seconds per epoch: from checkpoints/NAME.pt when it
     is there, else from the shipped model's metadata (models exported before it was recorded have none)."""
@@ -567,7 +622,7 @@ def main(argv=None) -> int:
     argv = argv or sys.argv[1:]
     records = json.loads(Path(argv[0]).read_text())
     text = report_tables(at_source_rate(records), training_records()) + "\n" + rates_section(records)
-    text += contacts_section(records) + feet_section(records)
+    text += contacts_section(records) + feet_section(records) + faults_section(records)
     out = Path(argv[1])
     previous = out.read_text() if out.exists() else ""
     marker = "<!-- reading -->"

@@ -173,8 +173,11 @@ FLIP_MOST_FRAMES = 24
 FLIP_RATE_POWER = 1.5
 #: A fault's entry and its exit at most this many frames apart make one fault, every frame between missing.
 FAULT_SPAN_FRAMES = 40
-#: The frames either side of a fault that go in as missing too (seconds): a spin slows into and out of its turn.
+#: The frames either side of a fault too fast or spinning that go in as missing too (seconds): a
+#: solver's spin turns slowly into and out of its fast steps, and those frames are as wrong ...
 FAULT_MARGIN_S = 0.08
+#: ... and of a fault that steps in and out (a flip, a swap, a jump), in frames.
+FAULT_STEP_MARGIN_FRAMES = 1
 #: The limbs a swap exchanges: the joints below the hip and the shoulder, left and right.
 SWAP_LIMBS = (
     (("lShin", "lFoot", "lFoot_end"), ("rShin", "rFoot", "rFoot_end")),
@@ -198,8 +201,9 @@ def fault_spans(
     span_frames: int = FAULT_SPAN_FRAMES,
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) the frames of each fault: each run of events (steps at most two apart)
-    marks its frames; a run followed within ``span_frames`` by another (the fault's exit) marks
-    every frame from the first to the second; ``margin_frames`` more either side."""
+    marks its frames; a run followed within
+    ``span_frames`` by another (the fault's exit) marks every frame from the first to the second;
+    ``margin_frames`` more either side."""
     n_frames = len(events) + 1
     out = np.zeros((n_frames, events.shape[1]), dtype=bool)
     for j in np.flatnonzero(events.any(axis=0)):  # loops over joints with events, then over their runs
@@ -355,9 +359,9 @@ def find_faults(
     flips = (flipped_bones(joint_positions, fps, cm_per_unit).astype(np.uint8) @ below) > 0  # with what hangs below
     return {
         "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin),
-        "spins": fault_spans(spins, margin) | widened(flips, margin),
-        "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), margin),
-        "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit), margin),
+        "spins": fault_spans(spins, margin) | widened(flips, FAULT_STEP_MARGIN_FRAMES),
+        "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), FAULT_STEP_MARGIN_FRAMES),
+        "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit), FAULT_STEP_MARGIN_FRAMES),
     }
 
 

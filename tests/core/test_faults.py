@@ -82,7 +82,7 @@ def test_a_swap_is_found_on_both_limbs_for_its_frames(takes):
     noisy[300:312, left], noisy[300:312, right] = truth[300:312, right], truth[300:312, left]
     swaps = find_faults(noisy, 120.0)["swaps"]
     assert swaps[300:312][:, left + right].all()
-    assert fault_runs(swaps.any(axis=1)) == [(289, 322)]  # the swap, the frames of its steps and 0.08 s more
+    assert fault_runs(swaps.any(axis=1)) == [(298, 313)]  # the swap, the frames of its steps and one more
 
 
 def test_a_joint_too_fast_is_found_from_entry_to_exit():

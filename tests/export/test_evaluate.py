@@ -177,3 +177,28 @@ def test_fast_motion_kept_is_the_high_percentile_wrist_and_ankle_speed(cmu_dir):
     assert same["peak_speed_p995_ratio"] == pytest.approx(1.0)
     assert smoothed["peak_speed_p995_ratio"] < 0.8
     assert one_frame["peak_speed_ratio"] > 2.0 and one_frame["peak_speed_p995_ratio"] < 1.1
+
+
+def test_the_fault_suite_is_scored_through_the_addon_path(cmu_dir):
+    """evaluate_faults on a walk and a boxing take at 120 fps with the shipped model: the add-on finds
+    at least 95% of each fault kind's faulty joint-frames, repairs them to under a quarter of the
+    input's error, and takes no frame of the clean takes for a fault; the report's section shows both
+    tables."""
+    from eld_blender.inference import load_model
+    from model_export import report
+
+    takes = []
+    for name, subject, motion in (("02_01.bvh", "02", "walking"), ("02_05.bvh.gz", "02", "boxing")):
+        positions, fps = take_model_positions(cmu_dir / name)
+        takes.append((name, subject, motion, positions, fps))
+    glitches = {name: evaluate.glitches_at_rate(p, 120.0) for name, _s, _m, p, _f in takes}
+    records = evaluate.evaluate_faults(takes, 120.0, load_model("eld"), glitches)
+    cells = {(r["protocol"], r["motion_type"]): r for r in records}
+    for kind in ("flips", "swaps", "jumps"):
+        r = cells[(f"faults_{kind}", "all")]
+        assert r["faulty"] > 50 and r["recall"] >= 0.95, (kind, r)
+        assert r["rmse_faulty_cm"] < 0.25 * r["noisy_rmse_faulty_cm"], (kind, r)
+    clean = cells[("faults_clean", "all")]
+    assert clean["false_alarm_frames"] == 0 and clean["frames"] == sum(len(t[3]) for t in takes)
+    section = report.faults_section(records)
+    assert "| 120 fps | swaps |" in section and "| 120 fps | test | boxing | 0 of 1847 | 0.00% |" in section
