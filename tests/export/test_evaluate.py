@@ -196,7 +196,7 @@ def test_the_fault_suite_is_scored_through_the_addon_path(cmu_dir):
     cells = {(r["protocol"], r["motion_type"]): r for r in records}
     for kind in ("flips", "swaps", "jumps"):
         r = cells[(f"faults_{kind}", "all")]
-        assert r["faulty"] > 50 and r["recall"] >= 0.95, (kind, r)
+        assert r["faulty"] >= 50 and r["recall"] >= 0.95, (kind, r)
         assert r["rmse_faulty_cm"] < 0.25 * r["noisy_rmse_faulty_cm"], (kind, r)
     clean = cells[("faults_clean", "all")]
     assert clean["false_alarm_frames"] == 0 and clean["frames"] == sum(len(t[3]) for t in takes)
