@@ -51,6 +51,7 @@ from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
+from .core.detect import fault_words
 from .core.options import SHIPPED_MODELS, DenoiseOptions, OptionError, flag_fields
 
 FORMATS = (".bvh", ".fbx", ".blend")
@@ -426,7 +427,7 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
     return _merge(records, [o.name for o in armatures])
 
 
-COUNTS = ("frames", "gaps_filled", "spikes_filled", "gaps_found", "spikes_found")
+COUNTS = ("frames", "gaps_filled", "spikes_filled", "gaps_found", "spikes_found", "fault_frames_repaired")
 PER_FRAME = ("mean_correction_cm", "bone_length_error_before_cm", "bone_length_error_after_cm")
 FOOT_KEYS = ("foot_contact_frames", "foot_skate_before_cm", "foot_skate_after_cm")
 
@@ -443,6 +444,9 @@ def _aggregate(records: list[dict]) -> dict:
             out[key] = float(np.average([r[key] for r in records], weights=weights))
     if any("max_correction_cm" in r for r in records):
         out["max_correction_cm"] = float(max(r.get("max_correction_cm", 0.0) for r in records))
+    found = [r["faults_found"] for r in records if r.get("faults_found")]
+    if found:  # per kind, summed
+        out["faults_found"] = {kind: int(sum(f.get(kind, 0) for f in found)) for kind in found[0]}
     return out
 
 
@@ -520,6 +524,8 @@ class Progress:
         elapsed = time.perf_counter() - self.started
         left = elapsed / self.done * (self.total - self.done)
         message = f" ({record['error']})" if record["error"] else ""
+        faults = fault_words(record, "found" if record.get("output") is None else "repaired")
+        message += f", {faults}" if faults else ""
         print(
             f"[{self.done}/{self.total}] {record['status']:7s} {record['path']} {record['seconds']:.2f} s{message} | "
             f"ok {self.counts['ok']}, failed {self.counts['failed']}, skipped {self.counts['skipped']}, "
@@ -840,6 +846,8 @@ def _finish(args, options: Options, tasks, results: dict[int, dict], stopped: in
     if not args.quiet or stopped is not None:
         word = "interrupted" if stopped is not None else "done"
         summary = f"{word}: {t['ok']} ok, {t['failed']} failed, {t['skipped']} skipped, {t['frames']} frames"
+        faults = fault_words(t, "found" if options.dry_run else "repaired")
+        summary += f", {faults}" if faults else ""
         print(summary + (f", {t['interrupted']} not finished" if stopped is not None else ""), file=sys.stderr)
     if stopped is not None:  # the local lane may hold an unfinished file: nothing of this run goes on
         sys.stderr.flush()

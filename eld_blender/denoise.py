@@ -18,6 +18,7 @@ import numpy as np
 
 from . import blender_io, steps
 from .core.cleanup import MIN_FRAMES, CleanupError, StageTimer
+from .core.detect import fault_words
 from .core.jointmaps import JointMapError, joint_map_from_names
 from .core.jointset import ROOT_JOINT, JointMap, ResolvedJointMap
 from .core.keys import reduced_keys
@@ -197,7 +198,8 @@ def _jitter_words(summary: dict) -> str:
     if jitter is None:
         return ""
     if share <= 0.0:
-        return f"jitter {jitter:.2f} cm, nothing the model would remove, motion kept; "
+        kept = "motion kept outside the repairs" if summary.get("fault_frames_repaired") else "motion kept"
+        return f"jitter {jitter:.2f} cm, nothing the model would remove, {kept}; "
     return f"jitter {jitter:.2f} cm{f', {share:.0%} of the correction taken' if share < 1.0 else ''}; "
 
 
@@ -206,9 +208,14 @@ def summary_line(summary: dict) -> str:
         f"Denoised {summary['frames']} frames of {summary['armature']} at {summary['fps']:.4g} fps in "
         f"{summary['seconds']:.2f} s: {_jitter_words(summary)}mean correction {summary['mean_correction_cm']:.2f} cm, "
         f"max {summary['max_correction_cm']:.2f} cm, "
-        f"{summary['gaps_filled']} gap and {summary['spikes_filled']} spike joint-frames filled{_feet_words(summary)}"
-        f"{_keys_words(summary)}"
+        f"{summary['gaps_filled']} gap and {summary['spikes_filled']} spike joint-frames filled{_faults_words(summary)}"
+        f"{_feet_words(summary)}{_keys_words(summary)}"
     )
+
+
+def _faults_words(summary: dict) -> str:
+    words = fault_words(summary)
+    return f"; {words}" if words else ""
 
 
 def _feet_words(summary: dict) -> str:

@@ -13,6 +13,7 @@ from .blender_io import (
     original_action_name,
     scene_fps,
 )
+from .core.detect import fault_words
 from .core.options import shown_fields
 from .core.rates import MAX_FPS, MIN_FPS
 from .prefs import preference_options
@@ -104,6 +105,10 @@ def draw_denoise_panel(layout, context) -> None:
         box.label(text="Last run", icon="INFO")
         box.label(text=f"{summary['frames']} frames, {summary['seconds']:.2f} s")
         box.label(text=f"Gaps filled: {summary['gaps_filled']}, spikes: {summary['spikes_filled']}")
+        if fault_words(summary):
+            box.label(
+                text=fault_words(summary).capitalize(), icon="ERROR" if summary.get("fault_frames_repaired") else "NONE"
+            )
         mean, worst = summary["mean_correction_cm"], summary["max_correction_cm"]
         box.label(text=f"Correction: mean {mean:.2f} cm, max {worst:.2f} cm")
         box.label(
@@ -124,10 +129,13 @@ def draw_compare_panel(layout, context, most_changed: int = 5) -> None:
     if summary and summary.get("bones"):
         col = layout.column(align=True)
         col.label(text="Most changed (RMS / max cm, frame)")
-        for bone in summary["bones"][:most_changed]:
+        for bone in summary["bones"][:most_changed]:  # bones with faults repaired first
             row = col.row(align=True)
             label = f"{bone['bone']}: {bone['rms_cm']:.2f} / {bone['max_cm']:.2f} @ {bone['max_frame']}"
-            row.operator("anim.eld_select_bone", text=label, icon="BONE_DATA").bone = bone["bone"]
+            faulty = bone.get("fault_frames", 0)
+            label += f", fault on {faulty} frames" if faulty else ""
+            icon = "ERROR" if faulty else "BONE_DATA"
+            row.operator("anim.eld_select_bone", text=label, icon=icon).bone = bone["bone"]
     row = layout.row(align=True)
     row.operator("anim.eld_revert", icon="LOOP_BACK")
     row.operator("anim.eld_accept", icon="CHECKMARK")

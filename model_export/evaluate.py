@@ -416,6 +416,34 @@ def evaluate_faults(takes, fps: float, denoiser, glitches: dict, clean_takes=Non
     return records
 
 
+#: Issue 19's fast-motion check: these protocols ("clean": the take as captured) on the fast takes
+#: of every subject (boxing, 02; martial arts, 135, a training subject)
+FAST_PROTOCOLS = ("clean", "jitter1cm", "snr20")
+
+
+def evaluate_fast(takes, fps: float, denoiser, glitches: dict) -> list[dict]:
+    """The 99.5th-percentile wrist and ankle speed the add-on keeps (cleaned / clean) on the fast
+    takes (FAST_TYPES) at ``fps``, clean and under FAST_PROTOCOLS, with the input's beside it."""
+    by_name = {p.name: p for p in PROTOCOLS}
+    cells: dict[tuple, Cell] = {}
+    for name, _subject, motion_type, truth, _f in takes:
+        if motion_type not in FAST_TYPES:
+            continue
+        rest = bone_lengths(truth[:1])[0]
+        for pname in FAST_PROTOCOLS:
+            if pname == "clean":
+                noisy, missing = truth, np.zeros(truth.shape[:2], bool)
+            else:
+                noisy, missing = protocol_corruption(truth, by_name[pname], take_seed(name, by_name[pname]))
+            given = addon_missing(noisy, missing, denoiser, rest, fps)
+            for method, estimate in (("noisy", noisy), ("eld", addon_denoise(denoiser, noisy, given, rest, fps))):
+                for group in (motion_type, "all"):
+                    cells.setdefault((f"fast_{pname}", group, method), Cell()).add(
+                        estimate, truth, missing, fps, glitches[name]
+                    )
+    return [_record(pname, fps, group, method, cell) for (pname, group, method), cell in cells.items()]
+
+
 def evaluate_rigged(paths, fps: float, params: dict, denoiser, glitches: dict) -> list[dict]:
     """The rigged path (the corruption baked into bone rotations, as a user's armature has it) at
     ``fps``: the noisy rig's joints, the tuned classical filters on them, and the add-on's cleanup.
@@ -472,7 +500,8 @@ def evaluate(args) -> list[dict]:
             start = time.time()
             clean = [(n, s, m, positions_at_rate(p, fps), fps) for n, s, m, p, _f in every]
             records += evaluate_faults(at_rate, fps, models["eld"][0], glitches, clean)
-            print(f"  {rate_key(fps)} fps faults: {time.time() - start:.1f} s", flush=True)
+            records += evaluate_fast(clean, fps, models["eld"][0], glitches)
+            print(f"  {rate_key(fps)} fps faults and fast motion: {time.time() - start:.1f} s", flush=True)
         if "eld" in models and decimation(fps) and not args.quick:
             start = time.time()
             records += evaluate_rigged(rigged_paths, fps, params[fps], models["eld"][0], glitches)

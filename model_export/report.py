@@ -365,7 +365,7 @@ def at_source_rate(records: list[dict]) -> list[dict]:
     """The records of the paper's protocols at 120 fps (records from before the rates count as 120)."""
     return [
         r for r in records if r.get("fps", 120.0) == 120.0 and r["protocol"] not in ("clean", "second_pass")
-        and not r["protocol"].startswith(("rigged_", "contacts_", "faults_"))
+        and not r["protocol"].startswith(("rigged_", "contacts_", "faults_", "fast_"))
     ]  # fmt: skip
 
 
@@ -399,7 +399,7 @@ def rates_section(records: list[dict]) -> str:
         protocols = [
             p
             for p in dict.fromkeys(k[0] for k in idx)
-            if p not in ("clean", "second_pass") and not p.startswith(("contacts_", "faults_"))
+            if p not in ("clean", "second_pass") and not p.startswith(("contacts_", "faults_", "fast_"))
         ]
         lines += [
             f"### {fps:g} fps",
@@ -547,6 +547,8 @@ def feet_section(records: list[dict]) -> str:
 RECALL_TARGET = 0.95
 FALSE_ALARM_SHARE = 0.001
 REPAIR_SHARE = 0.5
+#: ... and keeps at least this share of the fast takes' 99.5th-percentile wrist and ankle speed.
+PEAK_TARGET = 0.95
 
 
 def faults_section(records: list[dict]) -> str:
@@ -592,6 +594,26 @@ def faults_section(records: list[dict]) -> str:
             f"| {r['fps']:g} fps | {r['split']} | {r['motion_type']} | {r['false_alarm_frames']} of {r['frames']} | "
             f"{r['false_alarm_share']:.2%} |"
         )
+    fast = [r for r in records if r["protocol"].startswith("fast_") and r["method"] == "eld"]
+    if fast:
+        inputs = {(r["fps"], r["protocol"], r["motion_type"]): r for r in records if r["method"] == "noisy"}
+        lines += [
+            "",
+            "Fast motion kept on the fast takes of every subject (boxing: 02, a test subject; martial arts: 135, a "
+            "training subject): the 99.5th-percentile wrist and ankle speed, cleaned / clean, through the add-on's "
+            f"path, the input's beside it. Target: at least {PEAK_TARGET:g}.",
+            "",
+            "| rate | protocol | motion | eld | input | met |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in fast:
+            given = inputs.get((r["fps"], r["protocol"], r["motion_type"]), {})
+            ratio = r["peak_speed_p995_ratio"]
+            met = "-" if ratio is None else ("yes" if ratio >= PEAK_TARGET else "no")
+            lines.append(
+                f"| {r['fps']:g} fps | {r['protocol'].removeprefix('fast_')} | {r['motion_type']} | "
+                f"{_fmt(ratio, 3)} | {_fmt(given.get('peak_speed_p995_ratio'), 3)} | {met} |"
+            )
     return "\n".join([*lines, ""]) + "\n"
 
 

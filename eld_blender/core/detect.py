@@ -184,6 +184,28 @@ SWAP_LIMBS = (
     (("lForeArm", "lHand", "lHand_end"), ("rForeArm", "rHand", "rHand_end")),
 )
 FAULT_KINDS = ("fast", "spins", "swaps", "jumps")
+#: How a summary names each kind of fault: (one, more)
+FAULT_WORDS = {
+    "fast": ("joint too fast", "joints too fast"),
+    "spins": ("spinning bone", "spinning bones"),
+    "swaps": ("left/right swap", "left/right swaps"),
+    "jumps": ("jumping joint", "jumping joints"),
+}
+
+
+def fault_words(summary: dict, done: str = "repaired") -> str:
+    """The faults a summary (or a dry run's analysis, ``done="found"``) counts, in words: "no faults
+    found", "3 faults repaired on 40 frames: 2 spinning bones, 1 left/right swap"; "" where none
+    were looked for (Repair Faults off)."""
+    found = summary.get("faults_found") or {}
+    if not found:
+        return ""
+    total = sum(found.values())
+    if not total:
+        return "no faults found"
+    kinds = ", ".join(f"{n} {FAULT_WORDS[kind][n > 1]}" for kind, n in found.items() if n)
+    frames = summary.get("fault_frames_repaired", 0)
+    return f"{total} fault{'s' if total > 1 else ''} {done} on {frames} frames: {kinds}"
 
 
 def descendants(parents: npt.NDArray[np.int64] = MODEL_PARENTS) -> npt.NDArray[np.bool_]:
@@ -201,9 +223,10 @@ def fault_spans(
     span_frames: int = FAULT_SPAN_FRAMES,
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) the frames of each fault: each run of events (steps at most two apart)
-    marks its frames; a run followed within
-    ``span_frames`` by another (the fault's exit) marks every frame from the first to the second;
-    ``margin_frames`` more either side."""
+    marks its frames; a run followed within ``span_frames`` by another (the fault's exit) marks
+    every frame from the first to the second; ``margin_frames`` more either side. A fault from the
+    take's first frame or to its last is none: a reference pose (a T-pose) put before or after the
+    motion, and nothing either side to fill it from."""
     n_frames = len(events) + 1
     out = np.zeros((n_frames, events.shape[1]), dtype=bool)
     for j in np.flatnonzero(events.any(axis=0)):  # loops over joints with events, then over their runs
@@ -214,7 +237,8 @@ def fault_spans(
         while k < len(starts):
             paired = k + 1 < len(starts) and starts[k + 1] - ends[k] <= span_frames
             last = ends[k + 1] if paired else ends[k]
-            out[max(0, starts[k] - margin_frames) : min(n_frames, last + 1 + margin_frames), j] = True
+            if starts[k] > 1 and last < n_frames - 2:  # not from the take's first pose or to its last
+                out[max(0, starts[k] - margin_frames) : min(n_frames, last + 1 + margin_frames), j] = True
             k += 2 if paired else 1
     return out
 

@@ -23,7 +23,7 @@ from .takes import BUNDLED, REPO, import_bvh, keys_snapshot
 JITTER = next(p for p in PROTOCOLS if p.name == "jitter1cm")
 
 GOOD = {"02_01.bvh", "takes/05_06.bvh", "takes/02_01.fbx", "scenes/02_01.blend"}
-CLEAN = {"takes/05_06.bvh"}  # a clean capture: left as it is; the others carry 1 cm of jitter in their rotations
+CLEAN = {"takes/05_06.bvh"}  # a clean capture with solver spins; the others carry 1 cm of jitter in their rotations
 BAD = {"broken.bvh": "BVHError", "takes/no_armature.fbx": "no armature"}
 
 
@@ -95,8 +95,9 @@ def _check_report(report, out):
         assert record["error"] is None and (out / name).is_file()
         assert record["frames"] > 300 and record["joints_mapped"] == 22 and record["seconds"] > 0
         assert record["fps"] == pytest.approx(120.0, abs=1e-3)
-        if name in CLEAN:  # nothing to remove: the motion is kept
-            assert record["jitter_share"] == 0.0 and record["mean_correction_cm"] < 0.05, record
+        if name in CLEAN:  # nothing to remove: the motion is kept, and the solver's leg spins repaired
+            assert record["jitter_share"] == 0.0 and record["faults_found"]["fast"] >= 1, record
+            assert record["fault_frames_repaired"] < 0.3 * record["frames"], record
         else:
             assert record["jitter_share"] == 1.0 and 0.2 < record["mean_correction_cm"] < 5.0, record
         # each foot's planted frames and their skate before and after (CMU takes: feet on the floor)

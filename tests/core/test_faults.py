@@ -111,3 +111,15 @@ def test_the_summary_counts_faults_by_kind(takes):
     assert counts["fault_frames_repaired"] >= faults.any(axis=1).sum()
     clean = fault_counts(detect_faults(truth, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=120.0))
     assert clean == {"faults_found": dict.fromkeys(FAULT_KINDS, 0), "fault_frames_repaired": 0}
+
+
+def test_a_reference_pose_before_the_motion_is_no_fault(cmu_dir):
+    """A BVH's T-pose frame before the motion (every CMU take has one) jumps to the first pose faster
+    than any body: it is the take's first pose, not a fault, and stays as it is."""
+    from eld_blender.core.bvh import read_bvh
+    from eld_blender.core.jointset import motion_model_positions
+
+    whole = motion_model_positions(read_bvh(cmu_dir / "02_01.bvh"))  # the T-pose frame included
+    assert np.linalg.norm(np.diff(whole[:2], axis=0), axis=-1).max() * 1.2 > FAULT_SPEED_MPS
+    assert not _flagged(find_faults(whole, 120.0)).any()
+    assert not _flagged(find_faults(whole[::-1], 120.0)).any()  # nor after it
