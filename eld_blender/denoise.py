@@ -78,8 +78,9 @@ def _take_to_clean(obj, read: _Read) -> steps.TakeToClean:
     take = read.take
     fps = blender_io.scene_fps() / take.frame_step  # a take scaled to the scene's rate on import: its own rate
     return steps.TakeToClean(
-        obj.name, take.rig.skeleton, take.rotations, take.translations, fps, read.first, take.root_matrix
-    )
+        obj.name, take.rig.skeleton, take.rotations, take.translations, fps, read.first, take.root_matrix,
+        take.frame_step,
+    )  # fmt: skip
 
 
 def _bones_to_write(obj, read: _Read, options: DenoiseOptions) -> list[int]:

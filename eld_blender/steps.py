@@ -32,6 +32,7 @@ class TakeToClean:
     fps: float  # the take's own rate
     first_frame: int  # the scene (or file) frame of row 0, for messages
     root_matrix: npt.NDArray | None = None  # (4, 4) the armature object's world matrix
+    frame_step: float = 1.0  # scene frames between rows (a take whose time the import scaled)
 
 
 def resolve_joints(joint_map: JointMap, bone_names, rig_name: str, automatic: bool = False) -> ResolvedJointMap:
@@ -53,8 +54,8 @@ def clean(
     denoiser = load_model(options.model_file, options.threads)
     result = clean_take(
         take.skeleton, take.rotations, take.translations, resolved, denoiser, options, root_matrix=take.root_matrix,
-        missing_keys=missing_keys, progress=progress, first_frame=take.first_frame, free_joints=free_joints,
-        fps=take.fps,
+        missing_keys=missing_keys, progress=progress, first_frame=take.first_frame, frame_step=take.frame_step,
+        free_joints=free_joints, fps=take.fps,
     )  # fmt: skip
     result.summary["model"] = f"{denoiser.name} {denoiser.version}"
     return result
@@ -72,5 +73,6 @@ def analyse(
     found = analyse_take(
         take.skeleton, take.rotations, take.translations, resolved, denoiser.body_scale, take.root_matrix,
         missing_keys, bone_names, fps=take.fps if options.repair_faults else None, first_frame=take.first_frame,
+        frame_step=take.frame_step,
     )  # fmt: skip
     return dict(found, fps=take.fps)

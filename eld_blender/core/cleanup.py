@@ -17,6 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 import numpy.typing as npt
@@ -100,7 +101,7 @@ def rest_lengths_for(
 
 
 def _most_changed(
-    change_cm: npt.NDArray, joint_map: ResolvedJointMap, bone_names, first_frame: int, found: dict
+    change_cm: npt.NDArray, joint_map: ResolvedJointMap, bone_names, frame_of: Callable, found: dict
 ) -> list:
     """Per mapped joint's bone: RMS and max change of its position (cm), the frame of the max and
     the frames it had a fault repaired on; those with faults first (most fault frames first), then
@@ -117,7 +118,7 @@ def _most_changed(
             "end": "tail" if joint_map.use_tail[m] else "head",
             "rms_cm": float(np.sqrt(np.mean(values**2))) if len(values) else 0.0,
             "max_cm": float(values[worst]) if len(values) else 0.0,
-            "max_frame": int(first_frame + worst),
+            "max_frame": frame_of(worst),
             "fault_frames": int(faulty[:, m].sum()),
         })  # fmt: skip
     return sorted(out, key=lambda b: (-b["fault_frames"], -b["rms_cm"]))
@@ -179,7 +180,7 @@ def _check(n_frames: int, joint_map: ResolvedJointMap, options: DenoiseOptions, 
 
 
 def _detect(skeleton, rotations, translations, joint_map, denoiser, options, root_matrix, missing_keys, blocks,
-            first_frame, fps) -> _Found:  # fmt: skip
+            frame_of, fps) -> _Found:  # fmt: skip
     """The model joints, and what goes in as missing: lost keys, unmapped joints, (Fill Gaps)
     spikes and stretched bones and (Repair Faults) what a body cannot do."""
     n_frames = len(rotations)
@@ -201,7 +202,7 @@ def _detect(skeleton, rotations, translations, joint_map, denoiser, options, roo
     if not options.fill_gaps and (missing_keys & joint_map.mapped[None]).any():
         frames = np.flatnonzero(missing_keys.any(axis=1))
         raise CleanupError(
-            f"{len(frames)} frames have missing or NaN keys (the first is frame {first_frame + frames[0]}); "
+            f"{len(frames)} frames have missing or NaN keys (the first is frame {frame_of(frames[0])}); "
             "turn on Fill Gaps to let the model fill them"
         )
     if missing[:, 0].all():
@@ -247,7 +248,7 @@ def _solve(skeleton, rotations, translations, targets, joint_map, root_matrix, p
     return new_rot, new_trans, result_world
 
 
-def _measure(found: _Found, result_world, joint_map, skeleton, fps, share, jitter, first_frame) -> dict:
+def _measure(found: _Found, result_world, joint_map, skeleton, fps, share, jitter, frame_of) -> dict:
     change = lengths(result_world - found.world)[:, joint_map.mapped]  # (frames, mapped joints)
     change = np.where(np.isfinite(change), change, 0.0)
     cm = found.cm_per_unit
@@ -267,7 +268,7 @@ def _measure(found: _Found, result_world, joint_map, skeleton, fps, share, jitte
         "bone_length_error_before_cm": _bone_length_error(found.world, found.rest_lengths) * cm,
         "bone_length_error_after_cm": _bone_length_error(result_world, found.rest_lengths) * cm,
         "cm_per_unit": float(cm),
-        "bones": _most_changed(change * cm, joint_map, skeleton.joint_names, first_frame, found.found),
+        "bones": _most_changed(change * cm, joint_map, skeleton.joint_names, frame_of, found.found),
         **_feet(found.world, result_world, joint_map, cm, fps),
     }
 
@@ -299,6 +300,7 @@ def clean_take(
     missing_keys: npt.NDArray[np.bool_] | None = None,  # (frames, 22) joints whose keys were missing or NaN
     progress: Callable[[str], None] | None = None,
     first_frame: int = 0,  # the scene frame of row 0, for messages
+    frame_step: float = 1.0,  # scene frames between rows (a take whose time the import scaled)
     free_joints: set[int] | None = None,  # skeleton joints the cleanup may change (None: every mapped one)
     fps: float = 120.0,  # the take's frame rate
 ) -> CleanupResult:
@@ -306,10 +308,11 @@ def clean_take(
     jitter to remove keeps its motion (see Denoiser.gated_denoise)."""
     options = options or DenoiseOptions()
     fps = _check(len(rotations), joint_map, options, fps)
+    frame_of = partial(scene_frame, first_frame, frame_step)
     stage = StageTimer(progress)
     blocks = frame_blocks(len(rotations), options.threads)
     found = _detect(skeleton, rotations, translations, joint_map, denoiser, options, root_matrix, missing_keys,
-                    blocks, first_frame, fps)  # fmt: skip
+                    blocks, frame_of, fps)  # fmt: skip
     stage("detect")
     cleaned, share, jitter = _infer(found, denoiser, options, fps)
     stage("infer")
@@ -324,7 +327,7 @@ def clean_take(
     del targets
     found.poses = None
     stage("solve")
-    summary = _measure(found, result_world, joint_map, skeleton, fps, share, jitter, first_frame)
+    summary = _measure(found, result_world, joint_map, skeleton, fps, share, jitter, frame_of)
     stage("measure")
     summary["seconds"] = stage.seconds
     return CleanupResult(new_rot, new_trans, found.world, result_world, found.missing, summary)
@@ -362,6 +365,12 @@ def _fault_frames(found: dict) -> npt.NDArray[np.bool_]:
     return np.logical_or.reduce(masks) if masks else found["spikes"] & False
 
 
+def scene_frame(first_frame: int, frame_step: float, row: int) -> int | float:
+    """The scene frame of a take's ``row``: whole where it falls on one (to 0.01 where not)."""
+    frame = first_frame + int(row) * frame_step
+    return int(round(frame)) if abs(frame - round(frame)) < 1e-6 else round(frame, 2)
+
+
 def fault_runs(frames: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
     """(first, last) of each run of True in a (frames,) mask."""
     edges = np.diff(np.r_[0, frames.astype(np.int8), 0])
@@ -388,10 +397,12 @@ def analyse_take(
     bone_names: tuple[str, ...] | None = None,
     fps: float | None = None,  # the take's rate; None: no faults looked for
     first_frame: int = 0,  # the scene frame of row 0, for the faults' frames
+    frame_step: float = 1.0,  # scene frames between rows
 ) -> dict:
     """What a cleanup would find, without cleaning: per mapped joint its bone, jitter (cm), frames
     with missing keys, spikes, stretched bones and (with ``fps``) its faults by kind with their
     frames (first, last); nothing is changed."""
+    frame_of = partial(scene_frame, first_frame, frame_step)
     world = model_joint_positions(skeleton, rotations, translations, joint_map, root_matrix)
     rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
     cm_per_unit = 1.0 / body_scale(rest_lengths)
@@ -405,7 +416,7 @@ def analyse_take(
         if bone < 0:
             continue
         faults = {
-            kind: [[first_frame + a, first_frame + b] for a, b in fault_runs(found[kind][:, m])]
+            kind: [[frame_of(a), frame_of(b)] for a, b in fault_runs(found[kind][:, m])]
             for kind in FAULT_KINDS
             if kind in found and found[kind][:, m].any()
         }

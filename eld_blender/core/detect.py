@@ -7,6 +7,7 @@ these are facts of the joint positions, vectorised over frames.
 
 from __future__ import annotations
 
+import warnings
 from math import comb
 
 import numpy as np
@@ -150,25 +151,28 @@ SPIN_LIMIT_DEG_S = 3600.0
 SPIN_LIMIT_MAX_DEG = 75.0
 #: ... and moves the joint at least this far (cm).
 SPIN_MIN_CM = 5.0
-#: A step is a fault only if larger than this many times the joint's estimated jitter (jitter_cm):
-#: in a take jittered this much, what a fault would move is lost in the noise.
+#: A step is a fault only if larger than this many times the joint's jitter about it (local_jitter_cm,
+#: over blocks of JITTER_BLOCK_S): in a take jittered this much, what a fault would move is lost in the noise.
 FAULT_NOISE_MULTIPLE = 10.0
+JITTER_BLOCK_S = 0.5
 #: A swap: the left and right limb are each nearer where the other was a frame before than this
 #: share of how far they moved, and moved at least SWAP_MIN_CM between them.
 SWAP_RATIO = 0.5
 SWAP_MIN_CM = 20.0
-#: A jump: one joint's step off its path (its velocity against the mean of its neighbours') at
-#: least JUMP_MIN_CM (more below JUMP_FULL_FPS, in proportion: real steps grow as the frames do) and
-#: JUMP_THRESHOLD robust deviations, not shared by its parent or children
-#: (more than JUMP_SHARED of it), undone within JUMP_MOST_FRAMES frames by a step back that leaves at
-#: most JUMP_RETURN of it.
+#: A jump: one joint's step off its path (its velocity against the mean of its neighbours') of at
+#: least JUMP_MIN_CM and JUMP_THRESHOLD robust deviations, at most JUMP_SHARED of it taken by its
+#: parent or children, undone within JUMP_MOST_FRAMES frames by a step back that leaves at most
+#: JUMP_RETURN of it. Below JUMP_FULL_FPS the least step grows in proportion to the frame time
+#: (real motion's steps grow with it).
 JUMP_MIN_CM = 5.0
 JUMP_FULL_FPS = 60.0
 JUMP_THRESHOLD = 8.0
 JUMP_SHARED = 0.5
 JUMP_RETURN = 0.5
 JUMP_MOST_FRAMES = 12
-#: A flip's step back comes within this many frames.
+#: A flip: the same step of a bone (a joint about its parent, shared by what hangs from it), back
+#: within FLIP_MOST_FRAMES; its least step grows as the frame time to this power (kicks at 24-30 fps
+#: step a shin 10-16 cm in a frame).
 FLIP_MOST_FRAMES = 24
 FLIP_RATE_POWER = 1.5
 #: A fault's entry and its exit at most this many frames apart make one fault, every frame between missing.
@@ -203,9 +207,32 @@ def fault_words(summary: dict, done: str = "repaired") -> str:
     total = sum(found.values())
     if not total:
         return "no faults found"
-    kinds = ", ".join(f"{n} {FAULT_WORDS[kind][n > 1]}" for kind, n in found.items() if n)
+    kinds = ", ".join(f"{n} {FAULT_WORDS.get(kind, (kind, kind))[n > 1]}" for kind, n in found.items() if n)
     frames = summary.get("fault_frames_repaired", 0)
-    return f"{total} fault{'s' if total > 1 else ''} {done} on {frames} frames: {kinds}"
+    return f"{total} fault{'s' if total > 1 else ''} {done} on {frames} frame{'s' if frames != 1 else ''}: {kinds}"
+
+
+def local_jitter_cm(joint_positions: npt.NDArray, fps: float, cm_per_unit: float = 1.0) -> npt.NDArray[np.float64]:
+    """(frames - 1, joints) the jitter about each step between frames, cm (as :func:`jitter_cm`, over
+    blocks of JITTER_BLOCK_S and the blocks either side, the largest): noise that changes over the
+    take (the SNR protocol's per segment, a marker lost for a while) is met where it is. 0 where
+    nothing is seen."""
+    k = JITTER_DIFFERENCE_ORDER
+    n_frames, n_joints = joint_positions.shape[:2]
+    block = max(4 * k, int(round(JITTER_BLOCK_S * fps)))  # a fault of a few frames leaves most of a block
+    squared = np.sum(np.diff(np.asarray(joint_positions, dtype=np.float64), n=k, axis=0) ** 2, axis=-1)
+    n_blocks = max(1, -(-len(squared) // block))
+    padded = np.full((n_blocks * block, n_joints), np.nan)
+    padded[: len(squared)] = squared
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a block with nothing seen: NaN, then 0
+        per_block = np.nanmedian(padded.reshape(n_blocks, block, n_joints), axis=1)
+    per_block = np.nan_to_num(np.sqrt(per_block / (comb(2 * k, k) * 2.366)) * cm_per_unit)
+    widest = per_block.copy()
+    widest[1:] = np.maximum(widest[1:], per_block[:-1])
+    widest[:-1] = np.maximum(widest[:-1], per_block[1:])
+    rows = np.minimum((np.arange(max(n_frames - 1, 0)) + k // 2) // block, n_blocks - 1)  # a step's block
+    return widest[rows]
 
 
 def descendants(parents: npt.NDArray[np.int64] = MODEL_PARENTS) -> npt.NDArray[np.bool_]:
@@ -224,21 +251,23 @@ def fault_spans(
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) the frames of each fault: each run of events (steps at most two apart)
     marks its frames; a run followed within ``span_frames`` by another (the fault's exit) marks
-    every frame from the first to the second; ``margin_frames`` more either side. A fault from the
-    take's first frame or to its last is none: a reference pose (a T-pose) put before or after the
-    motion, and nothing either side to fill it from."""
+    every frame from the first to the second (the frames of the steps themselves included, the last
+    sound one before and the first after); ``margin_frames`` more either side. A run from the take's
+    first frame or to its last is none, and pairs with none: a reference pose (a T-pose) put before
+    or after the motion, with nothing either side to fill it from."""
     n_frames = len(events) + 1
     out = np.zeros((n_frames, events.shape[1]), dtype=bool)
     for j in np.flatnonzero(events.any(axis=0)):  # loops over joints with events, then over their runs
         steps = np.flatnonzero(events[:, j])
         breaks = np.flatnonzero(np.diff(steps) > 2) + 1
         starts, ends = steps[np.r_[0, breaks]], steps[np.r_[breaks - 1, len(steps) - 1]] + 1  # ends: frames
+        inside = (starts > 1) & (ends < n_frames - 2)  # not from the take's first pose or to its last
+        starts, ends = starts[inside], ends[inside]
         k = 0
         while k < len(starts):
             paired = k + 1 < len(starts) and starts[k + 1] - ends[k] <= span_frames
             last = ends[k + 1] if paired else ends[k]
-            if starts[k] > 1 and last < n_frames - 2:  # not from the take's first pose or to its last
-                out[max(0, starts[k] - margin_frames) : min(n_frames, last + 1 + margin_frames), j] = True
+            out[max(0, starts[k] - margin_frames) : min(n_frames, last + 1 + margin_frames), j] = True
             k += 2 if paired else 1
     return out
 
@@ -247,7 +276,7 @@ def fast_joints(
     joint_positions: npt.NDArray, fps: float, cm_per_unit: float = 1.0, noise_floor_cm: npt.NDArray | float = 0.0
 ) -> npt.NDArray[np.bool_]:
     """(frames - 1, joints) True on the steps where a joint moves faster than FAULT_SPEED_MPS, far
-    above its own steps and more than its ``noise_floor_cm`` (per joint)."""
+    above its own steps and more than its ``noise_floor_cm`` (per step and joint, or per joint)."""
     step_cm = lengths(np.diff(joint_positions, axis=0)) * cm_per_unit
     with np.errstate(invalid="ignore"):
         return (step_cm * fps / 100.0 > FAULT_SPEED_MPS) & (step_cm > noise_floor_cm) & _standing_out(step_cm)
@@ -281,7 +310,7 @@ def spinning_bones(
         held = np.abs(size[1:] - size[:-1]) <= BONE_LENGTH_TOLERANCE * np.maximum(size[1:], size[:-1])
         angle = np.arccos(np.clip(cosine, -1.0, 1.0))
         moved_cm = lengths(after - before) * cm_per_unit
-        floor = np.maximum(SPIN_MIN_CM, np.broadcast_to(noise_floor_cm, (joint_positions.shape[1],))[child])
+        floor = np.maximum(SPIN_MIN_CM, np.broadcast_to(noise_floor_cm, moved_cm.shape[:1] + (len(parents),))[:, child])
         turning = (angle > limit) & held & (moved_cm > floor) & _standing_out(angle)
     out = np.zeros((len(joint_positions) - 1, joint_positions.shape[1]), dtype=bool)
     out[:, child] = turning
@@ -294,33 +323,43 @@ def swapped_limbs(
     """(frames - 1, joints) True on the steps where a left limb and its right one trade places (each
     nearer where the other was than SWAP_RATIO of how far they moved, which is more than
     SWAP_MIN_CM and the limbs' joints' ``noise_floor_cm`` together), on both limbs' joints."""
-    floors = np.broadcast_to(noise_floor_cm, (joint_positions.shape[1],))
+    floors = np.broadcast_to(noise_floor_cm, (len(joint_positions) - 1, joint_positions.shape[1]))
     out = np.zeros((len(joint_positions) - 1, joint_positions.shape[1]), dtype=bool)
     for left_names, right_names in SWAP_LIMBS:
         left, right = [np.array([MODEL_JOINTS.index(n) for n in side]) for side in (left_names, right_names)]
         now_l, now_r = joint_positions[:-1, left], joint_positions[:-1, right]
         next_l, next_r = joint_positions[1:, left], joint_positions[1:, right]
-        same = (lengths(next_l - now_l) + lengths(next_r - now_r)).sum(axis=1)
-        cross = (lengths(next_l - now_r) + lengths(next_r - now_l)).sum(axis=1)
+        same = lengths(next_l - now_l) + lengths(next_r - now_r)  # (steps, pairs), NaN where a joint is not seen
+        cross = lengths(next_l - now_r) + lengths(next_r - now_l)
+        seen = np.isfinite(same) & np.isfinite(cross)  # the pairs seen in both frames (an unmapped toe: the rest)
+        same, cross = np.where(seen, same, 0.0).sum(axis=1), np.where(seen, cross, 0.0).sum(axis=1)
         with np.errstate(invalid="ignore"):
-            least = max(SWAP_MIN_CM, float(floors[np.r_[left, right]].sum()))
+            least = np.maximum(SWAP_MIN_CM, floors[:, np.r_[left, right]].sum(axis=1))
             swap = (cross < SWAP_RATIO * same) & (same * cm_per_unit >= least)
         out[:, np.r_[left, right]] |= swap[:, None]
     return out
 
 
 def jumping_joints(
-    joint_positions: npt.NDArray, fps: float, cm_per_unit: float = 1.0, parents: npt.NDArray[np.int64] = MODEL_PARENTS
+    joint_positions: npt.NDArray,
+    fps: float,
+    cm_per_unit: float = 1.0,
+    noise_floor_cm: npt.NDArray | float = 0.0,
+    parents: npt.NDArray[np.int64] = MODEL_PARENTS,
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) True on the frames where one joint has left its path for a few frames: a
     step off it (see JUMP_*), its parent and children not stepping with it, and a step back."""
     parents = np.asarray(parents)
     neighbours = [np.r_[parents[j], np.flatnonzero(parents == j)] for j in range(len(parents))]
-    return _stepped_off(joint_positions, fps, cm_per_unit, JUMP_MOST_FRAMES, neighbours, 1.0)
+    return _stepped_off(joint_positions, fps, cm_per_unit, noise_floor_cm, JUMP_MOST_FRAMES, neighbours, 1.0)
 
 
 def flipped_bones(
-    joint_positions: npt.NDArray, fps: float, cm_per_unit: float = 1.0, parents: npt.NDArray[np.int64] = MODEL_PARENTS
+    joint_positions: npt.NDArray,
+    fps: float,
+    cm_per_unit: float = 1.0,
+    noise_floor_cm: npt.NDArray | float = 0.0,
+    parents: npt.NDArray[np.int64] = MODEL_PARENTS,
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) True on the frames where the bone to a joint from its parent has turned off
     its path for a while: a step of the joint about its parent (see JUMP_*), and a step back within
@@ -329,13 +368,14 @@ def flipped_bones(
     bones = np.zeros_like(np.asarray(joint_positions, dtype=np.float64))
     child = parents >= 0
     bones[:, child] = joint_positions[:, child] - joint_positions[:, parents[child]]
-    return _stepped_off(bones, fps, cm_per_unit, FLIP_MOST_FRAMES, None, FLIP_RATE_POWER)
+    return _stepped_off(bones, fps, cm_per_unit, noise_floor_cm, FLIP_MOST_FRAMES, None, FLIP_RATE_POWER)
 
 
-def _stepped_off(values, fps: float, cm_per_unit: float, most_frames: int, neighbours, power) -> npt.NDArray[np.bool_]:
+def _stepped_off(values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbours, power) -> npt.NDArray[np.bool_]:
     """(frames, joints) the frames between a step of a joint's ``values`` (frames, joints, 3) off
-    their path and the step back that undoes it within ``most_frames``; with ``neighbours`` (per
-    joint, the joints whose steps must be smaller) only steps that those do not share."""
+    their path (larger than the joint's ``noise_floor_cm``) and the step back that undoes it within
+    ``most_frames``; with ``neighbours`` (per joint, the joints whose steps must be smaller) only
+    steps that those do not share."""
     n_frames, n_joints = values.shape[:2]
     out = np.zeros((n_frames, n_joints), dtype=bool)
     if n_frames < 6:
@@ -345,12 +385,16 @@ def _stepped_off(values, fps: float, cm_per_unit: float, most_frames: int, neigh
     step[1:-1] = velocity[1:-1] - (velocity[:-2] + velocity[2:]) / 2  # an entry: its size; elsewhere small
     size = lengths(step)
     with np.errstate(invalid="ignore"):
-        large = size * cm_per_unit >= JUMP_MIN_CM * max(1.0, JUMP_FULL_FPS / fps) ** power
+        least = np.maximum(JUMP_MIN_CM * max(1.0, JUMP_FULL_FPS / fps) ** power, noise_floor_cm)
+        large = size * cm_per_unit >= least
     candidate = large & _standing_out(size, JUMP_THRESHOLD)
+    with np.errstate(invalid="ignore"):  # the step itself, not the half-size echoes either side of it
+        candidate[1:-1] &= (size[1:-1] >= size[:-2]) & (size[1:-1] >= size[2:])
     for j in np.flatnonzero(candidate[:, 1:].any(axis=0)) + 1:  # loops over joints with candidates, then over them
         alone = candidate[:, j]
         if neighbours is not None:
-            alone = alone & np.all(size[:, neighbours[j]] <= JUMP_SHARED * size[:, j : j + 1], axis=1)
+            taken = np.nan_to_num(size[:, neighbours[j]])  # a neighbour not seen takes none of it
+            alone = alone & np.all(taken <= JUMP_SHARED * size[:, j : j + 1], axis=1)
         steps = np.flatnonzero(alone)
         k = 0
         while k < len(steps):
@@ -377,15 +421,15 @@ def find_faults(
     fast, bones spinning (the joint and those below it), left and right limbs swapped, one joint
     jumped off for a few frames."""
     margin = int(round(FAULT_MARGIN_S * fps))
-    floor = FAULT_NOISE_MULTIPLE * np.nan_to_num(jitter_cm(joint_positions, cm_per_unit))  # (joints,) cm
+    floor = FAULT_NOISE_MULTIPLE * local_jitter_cm(joint_positions, fps, cm_per_unit)  # (steps, joints) cm
     below = descendants().astype(np.uint8)
     spins = (spinning_bones(joint_positions, fps, cm_per_unit, floor).astype(np.uint8) @ below) > 0
-    flips = (flipped_bones(joint_positions, fps, cm_per_unit).astype(np.uint8) @ below) > 0  # with what hangs below
+    flips = (flipped_bones(joint_positions, fps, cm_per_unit, floor).astype(np.uint8) @ below) > 0  # and below it
     return {
         "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin),
         "spins": fault_spans(spins, margin) | widened(flips, FAULT_STEP_MARGIN_FRAMES),
-        "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), FAULT_STEP_MARGIN_FRAMES),
-        "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit), FAULT_STEP_MARGIN_FRAMES),
+        "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), 0),  # its steps' frames: one more
+        "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit, floor), FAULT_STEP_MARGIN_FRAMES),
     }
 
 

@@ -74,7 +74,8 @@ def test_the_batch_repairs_the_spins_and_its_dry_run_lists_them_per_bone(cmu_dir
     (dry, dry_err), (run, run_err) = runs["dry"], runs["run"]
     shin = dry["files"][0]["joints"]["rShin"]
     assert shin["bone"] == "rShin" and len(shin["faults"]["fast"]) >= 2
-    assert all(first <= last for first, last in shin["faults"]["fast"])
+    # scene frames: the BVH's first frame (its T-pose) is frame 1, the spin out of the first fault at 05_16's row 192
+    assert shin["faults"]["fast"][0][0] <= 1 + CMU_LEAD_IN_FRAMES + 192 <= shin["faults"]["fast"][0][1]
     assert "faults found on" in dry_err and "faults repaired on" in run_err
     assert run["totals"]["faults_found"]["fast"] >= 2 and run["totals"]["fault_frames_repaired"] > 40
     written = read_bvh(tmp_path / "run" / take.name).frames(CMU_LEAD_IN_FRAMES)

@@ -127,6 +127,7 @@ def test_a_clean_take_keeps_its_motion_and_a_cleaned_take_is_not_cleaned_again(c
         )
         again = clean_take(motion.skeleton, once.rotations, once.translations, resolved, model, fps=motion.fps)
         scored &= ~again.missing.any(axis=1)  # a spin the jitter hid in the first pass, repaired in the second
+        assert scored.sum() >= 0.75 * len(scored), (name, int(scored.sum()), len(scored))  # 05_06: 79%, its spins
         second = rmse_cm(again.cleaned_positions[scored], once.cleaned_positions[scored])
         first = rmse_cm(once.cleaned_positions[scored], once.original_positions[scored])
         assert second <= 0.05, (name, second, first, again.summary["jitter_cm"], again.summary["jitter_share"])

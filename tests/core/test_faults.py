@@ -82,7 +82,20 @@ def test_a_swap_is_found_on_both_limbs_for_its_frames(takes):
     noisy[300:312, left], noisy[300:312, right] = truth[300:312, right], truth[300:312, left]
     swaps = find_faults(noisy, 120.0)["swaps"]
     assert swaps[300:312][:, left + right].all()
-    assert fault_runs(swaps.any(axis=1)) == [(298, 313)]  # the swap, the frames of its steps and one more
+    assert fault_runs(swaps.any(axis=1)) == [(299, 312)]  # the swap, and the sound frame either side
+    unmapped = noisy.copy()
+    unmapped[:, MODEL_JOINTS.index("lFoot_end")] = np.nan  # a rig without toes: the rest of the legs tell
+    assert find_faults(unmapped, 120.0)["swaps"][300:312][:, [left[0], right[0]]].all()
+
+
+def test_a_joint_next_to_an_unmapped_one_is_still_found_jumping(takes):
+    truth = takes["02_01.bvh"].copy()
+    foot, toe = MODEL_JOINTS.index("lFoot"), MODEL_JOINTS.index("lFoot_end")
+    noisy = truth.copy()
+    noisy[200:206, foot] += np.array([0.0, 15.0, 0.0])
+    noisy[:, toe] = np.nan
+    jumps = find_faults(noisy, 120.0)["jumps"]
+    assert jumps[200:206, foot].all() and fault_runs(jumps[:, foot]) == [(199, 206)]
 
 
 def test_a_joint_too_fast_is_found_from_entry_to_exit():
@@ -93,7 +106,8 @@ def test_a_joint_too_fast_is_found_from_entry_to_exit():
     events[70, 1] = True
     spans = fault_spans(events, margin_frames=1)
     assert fault_runs(spans[:, 0]) == [(19, 32)] and fault_runs(spans[:, 1]) == [(69, 72)]
-    assert FAULT_SPEED_MPS == 25.0
+    events[0, 0] = True  # a jump from the take's first pose pairs with nothing
+    assert fault_runs(fault_spans(events, margin_frames=1)[:, 0]) == [(19, 32)]
 
 
 def test_a_spun_bone_takes_what_hangs_from_it():
@@ -123,3 +137,66 @@ def test_a_reference_pose_before_the_motion_is_no_fault(cmu_dir):
     assert np.linalg.norm(np.diff(whole[:2], axis=0), axis=-1).max() * 1.2 > FAULT_SPEED_MPS
     assert not _flagged(find_faults(whole, 120.0)).any()
     assert not _flagged(find_faults(whole[::-1], 120.0)).any()  # nor after it
+
+
+def test_fault_words_say_what_was_found_or_that_nothing_was():
+    from eld_blender.core.detect import fault_words
+
+    assert fault_words({"faults_found": dict.fromkeys(FAULT_KINDS, 0), "fault_frames_repaired": 0}) == "no faults found"
+    found = {"faults_found": {"fast": 0, "spins": 2, "swaps": 1, "jumps": 0}, "fault_frames_repaired": 1}
+    assert fault_words(found) == "3 faults repaired on 1 frame: 2 spinning bones, 1 left/right swap"
+    assert fault_words(found, "found").startswith("3 faults found")
+    assert fault_words({}) == "" and fault_words({"frames": 10}) == ""  # not looked for, or an older summary
+
+
+def test_a_lost_bone_turns_through_its_gap_keeping_its_length():
+    from eld_blender.core.pipeline import turned_between
+
+    angles = np.radians(np.arange(11) * 15.0)  # a 40 cm bone turning 150 degrees over 10 frames
+    offsets = 40.0 * np.stack([np.cos(angles), np.sin(angles), np.zeros(11)], axis=-1)
+    known = np.zeros(11, bool)
+    known[[0, 10]] = True
+    filled = turned_between(offsets, known)
+    np.testing.assert_allclose(filled, offsets, atol=1e-9)  # the same turn, every frame
+    straight = turned_between(np.array([[40.0, 0, 0], [0, 0, 0], [-40.0, 0, 0]]), np.array([True, False, True]))
+    np.testing.assert_allclose(straight[1], 0.0, atol=1e-12)  # opposite ways: no turn to choose, a straight line
+    held = turned_between(offsets, np.r_[False, False, True, np.zeros(8, bool)])
+    np.testing.assert_allclose(held, np.broadcast_to(offsets[2], held.shape))  # held beyond the only known frame
+
+
+def test_a_scaled_takes_rows_are_named_by_their_scene_frames():
+    from eld_blender.core.cleanup import scene_frame
+
+    assert scene_frame(1, 1.0, 9) == 10 and scene_frame(1, 0.8, 5) == 5 and scene_frame(1, 0.8, 4) == 4.2
+
+
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_no_joint_of_a_cleaned_dance_take_moves_faster_than_a_body(cmu_dir, fps):
+    """Every dance take of subject 05 (eight with solver spins up to 107 m/s) cleaned as the
+    operator and the batch clean it: no joint faster than 25 m/s, every bone at its rest length."""
+    from eld_blender.core.bvh import read_bvh
+    from eld_blender.core.cleanup import clean_take
+    from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES, read_index
+    from eld_blender.core.jointset import CMU_BVH_JOINT_MAP
+    from eld_blender.core.protocols import motion_at_rate
+    from eld_blender.core.skeleton import local_transforms
+    from eld_blender.inference import load_model
+
+    model, spun = load_model("eld"), 0
+    dances = [e.path for e in read_index(cmu_dir) if e.subject == "05" and e.motion_type == "dancing"]
+    assert len(dances) == 15
+    for path in dances:
+        motion = motion_at_rate(read_bvh(path).frames(CMU_LEAD_IN_FRAMES), fps)
+        translations, rotations = local_transforms(motion)
+        resolved = CMU_BVH_JOINT_MAP.resolve(motion.skeleton.joint_names)
+        result = clean_take(motion.skeleton, rotations, translations, resolved, model, fps=fps)
+        before, after = (_top(p, fps) for p in (result.original_positions, result.cleaned_positions))
+        spun += before > FAULT_SPEED_MPS
+        assert after < FAULT_SPEED_MPS, (path, before, after, result.summary["faults_found"])
+        np.testing.assert_allclose(bone_lengths(result.cleaned_positions), bone_lengths(result.original_positions),
+                                   atol=1e-6)  # fmt: skip
+    assert spun >= (8 if fps == 120.0 else 7)
+
+
+def _top(positions: np.ndarray, fps: float) -> float:
+    return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max() * fps / 100.0)
