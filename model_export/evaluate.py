@@ -131,12 +131,16 @@ def reference_glitches(
     truth: np.ndarray, fps: float, max_speed_mps: float = GLITCH_SPEED_MPS, margin: int = GLITCH_MARGIN_FRAMES
 ) -> np.ndarray:
     """(frames,) True where the clean reference itself is a capture glitch: a joint moves faster than
-    ``max_speed_mps`` into or out of the frame, and ``margin`` frames either side. No method can be
-    right there (the true pose is unknown), so those frames are not scored, for every method alike."""
+    ``max_speed_mps`` into or out of the frame, or the add-on finds a fault there (Repair Faults
+    finds none on a clean take without one: a leg spun and held between its fast steps), and
+    ``margin`` frames either side. No method can be right there (the true pose is unknown), so those
+    frames are not scored, for every method alike."""
     speed = np.linalg.norm(np.diff(truth, axis=0), axis=-1).max(axis=1) * fps / 100.0
     fast = np.zeros(len(truth), dtype=bool)
     fast[1:] |= speed > max_speed_mps
     fast[:-1] |= speed > max_speed_mps
+    found = detect_faults(truth, np.zeros(truth.shape[:2], bool), bone_lengths(truth[:1])[0], fps=fps)
+    fast |= np.logical_or.reduce([found[kind] for kind in FAULT_KINDS]).any(axis=1)
     if margin and fast.any():
         fast = binary_dilation(fast, iterations=margin)
     return fast

@@ -66,13 +66,14 @@ def test_real_motion_is_no_glitch(cmu_dir, take):
 
 
 def test_the_dance_takes_leg_spin_is_not_scored(cmu_dir):
-    """05_05's right leg spins about the hip at up to 86 m/s (frames 312-323 among others): the
-    reference is a capture glitch there. Those runs of frames go unscored for every method, and
-    differences (acceleration, wrist speed) are taken only between frames next to each other."""
+    """05_05's right leg spins about the hip at up to 86 m/s (frames 312-323 among others) and stays
+    spun between its spins: the reference is a capture glitch there. Those runs of frames go
+    unscored for every method, and differences (acceleration, wrist speed) are taken only between
+    frames next to each other."""
     truth, fps = take_model_positions(cmu_dir / "05_05.bvh.gz")
     glitches = evaluate.reference_glitches(truth, fps)
-    assert glitches[312:324].all() and not glitches[:300].any()
-    assert glitches.sum() < 0.15 * len(truth)
+    assert glitches[312:324].all() and glitches[480:520].all() and not glitches[:295].any()
+    assert glitches.sum() < 0.3 * len(truth)
     # wrong on the glitch frames, and shifted by a different constant after each glitch run:
     # position errors, but no acceleration or speed error inside any scored run
     runs_after = np.cumsum(np.r_[False, np.diff(glitches.astype(int)) == -1])
