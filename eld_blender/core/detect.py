@@ -175,8 +175,11 @@ JUMP_MOST_FRAMES = 12
 #: step a shin 10-16 cm in a frame).
 FLIP_MOST_FRAMES = 24
 FLIP_RATE_POWER = 1.5
-#: A fault's entry and its exit at most this many frames apart make one fault, every frame between missing.
-FAULT_SPAN_FRAMES = 40
+#: A fault's entry and its exit at most this far apart (seconds) make one fault, every frame between
+#: missing (a longer pairing at low rates joins two solver spins across the real motion between them) ...
+FAULT_SPAN_S = 1 / 3
+#: ... and for a swap, whose entry and exit nothing real looks like, this many frames.
+SWAP_SPAN_FRAMES = 40
 #: The frames either side of a fault too fast or spinning that go in as missing too (seconds): a
 #: solver's spin turns slowly into and out of its fast steps, and those frames are as wrong ...
 FAULT_MARGIN_S = 0.08
@@ -247,7 +250,7 @@ def descendants(parents: npt.NDArray[np.int64] = MODEL_PARENTS) -> npt.NDArray[n
 def fault_spans(
     events: npt.NDArray[np.bool_],  # (frames - 1, joints) on the steps between frames
     margin_frames: int,
-    span_frames: int = FAULT_SPAN_FRAMES,
+    span_frames: int,
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) the frames of each fault: each run of events (steps at most two apart)
     marks its frames; a run followed within ``span_frames`` by another (the fault's exit) marks
@@ -420,15 +423,15 @@ def find_faults(
     """Kind (FAULT_KINDS) -> (frames, 22) the frames and joints of each kind of fault: joints too
     fast, bones spinning (the joint and those below it), left and right limbs swapped, one joint
     jumped off for a few frames."""
-    margin = int(round(FAULT_MARGIN_S * fps))
+    margin, span = int(round(FAULT_MARGIN_S * fps)), int(round(FAULT_SPAN_S * fps))
     floor = FAULT_NOISE_MULTIPLE * local_jitter_cm(joint_positions, fps, cm_per_unit)  # (steps, joints) cm
     below = descendants().astype(np.uint8)
     spins = (spinning_bones(joint_positions, fps, cm_per_unit, floor).astype(np.uint8) @ below) > 0
     flips = (flipped_bones(joint_positions, fps, cm_per_unit, floor).astype(np.uint8) @ below) > 0  # and below it
     return {
-        "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin),
-        "spins": fault_spans(spins, margin) | widened(flips, FAULT_STEP_MARGIN_FRAMES),
-        "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), 0),  # its steps' frames: one more
+        "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin, span),
+        "spins": fault_spans(spins, margin, span) | widened(flips, FAULT_STEP_MARGIN_FRAMES),
+        "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), 0, SWAP_SPAN_FRAMES),  # +1 frame
         "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit, floor), FAULT_STEP_MARGIN_FRAMES),
     }
 

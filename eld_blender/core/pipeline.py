@@ -45,6 +45,10 @@ BLEND_MODES = ("crossfade", "mean")
 #: the inference (docs/RESULTS.md, "Frame rates").
 UPSAMPLE_BELOW_FPS = 50.0
 UPSAMPLE_FACTOR = 2
+#: A lost bone whose ends point further apart than this (degrees) is turned through its gap, not
+#: filled on the straight line (which shrinks it by up to a third and more past it): the fill the
+#: model learnt from below it, a solver's spin held its length above it.
+TURN_FILL_DEG = 60.0
 #: ... a long one in blocks of this many of its frames, each with this many more either side for
 #: context (over a window at the doubled rate): its doubled frames and windows are held a block at a time.
 UPSAMPLE_BLOCK_FRAMES = 20_000
@@ -110,10 +114,11 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
 
 def turned_between(offsets: npt.NDArray, known: npt.NDArray[np.bool_]) -> npt.NDArray[np.float64]:
     """(frames, 3) ``offsets`` from a parent with the unknown frames filled from the known ones either
-    side: the direction turned between them (slerp), the length in proportion; held beyond the first
-    and last known frame. A bone that turns through a gap keeps its length instead of shrinking
-    through its parent, as a straight line between its ends would; it is straight where an end has
-    no direction (zero length) or the two point opposite ways."""
+    side, on the straight line between them; held beyond the first and last known frame. Where the
+    two ends point more than TURN_FILL_DEG apart the direction is turned between them instead (slerp,
+    the length in proportion): such a bone keeps its length instead of shrinking through its parent,
+    as the line would take it. Straight where an end has no direction (zero length) or the two point
+    opposite ways."""
     frames = np.arange(len(offsets))
     seen = np.flatnonzero(known)
     before = seen[np.clip(np.searchsorted(seen, frames, side="right") - 1, 0, len(seen) - 1)]
@@ -128,7 +133,7 @@ def turned_between(offsets: npt.NDArray, known: npt.NDArray[np.bool_]) -> npt.ND
         turned = (np.sin((1 - t) * angle) * start_dir + np.sin(t * angle) * end_dir) / sine
         turned *= (1 - t) * start_length + t * end_length
     straight = (1 - t) * start + t * end
-    usable = (sine > 1e-3) & (start_length > 1e-9) & (end_length > 1e-9)
+    usable = (angle > np.radians(TURN_FILL_DEG)) & (sine > 1e-3) & (start_length > 1e-9) & (end_length > 1e-9)
     return np.where(known[:, None], offsets, np.where(usable, turned, straight))
 
 

@@ -104,10 +104,10 @@ def test_a_joint_too_fast_is_found_from_entry_to_exit():
     events = np.zeros((99, 2), bool)
     events[[20, 21, 30], 0] = True  # an entry over two steps, an exit
     events[70, 1] = True
-    spans = fault_spans(events, margin_frames=1)
+    spans = fault_spans(events, margin_frames=1, span_frames=40)
     assert fault_runs(spans[:, 0]) == [(19, 32)] and fault_runs(spans[:, 1]) == [(69, 72)]
     events[0, 0] = True  # a jump from the take's first pose pairs with nothing
-    assert fault_runs(fault_spans(events, margin_frames=1)[:, 0]) == [(19, 32)]
+    assert fault_runs(fault_spans(events, margin_frames=1, span_frames=40)[:, 0]) == [(19, 32)]
 
 
 def test_a_spun_bone_takes_what_hangs_from_it():
@@ -160,6 +160,8 @@ def test_a_lost_bone_turns_through_its_gap_keeping_its_length():
     np.testing.assert_allclose(filled, offsets, atol=1e-9)  # the same turn, every frame
     straight = turned_between(np.array([[40.0, 0, 0], [0, 0, 0], [-40.0, 0, 0]]), np.array([True, False, True]))
     np.testing.assert_allclose(straight[1], 0.0, atol=1e-12)  # opposite ways: no turn to choose, a straight line
+    small = turned_between(offsets[:3], np.array([True, False, True]))  # 30 degrees: the straight line, as before
+    np.testing.assert_allclose(small[1], (offsets[0] + offsets[2]) / 2)
     held = turned_between(offsets, np.r_[False, False, True, np.zeros(8, bool)])
     np.testing.assert_allclose(held, np.broadcast_to(offsets[2], held.shape))  # held beyond the only known frame
 
