@@ -601,7 +601,9 @@ def faults_section(records: list[dict]) -> str:
             "",
             "Fast motion kept on the fast takes of every subject (boxing: 02, a test subject; martial arts: 135, a "
             "training subject): the 99.5th-percentile wrist and ankle speed, cleaned / clean, through the add-on's "
-            f"path, the input's beside it. Target: at least {PEAK_TARGET:g}.",
+            f"path, the input's beside it. Target: at least {PEAK_TARGET:g}; 'met' also asks at most "
+            f"{2 - PEAK_TARGET:g}, since above it the cleaned joints move faster than the clean ones (jitter "
+            "left on a joint that hardly moves, as a boxer's ankles).",
             "",
             "| rate | protocol | motion | eld | input | met |",
             "|---|---|---|---|---|---|",
@@ -609,7 +611,7 @@ def faults_section(records: list[dict]) -> str:
         for r in fast:
             given = inputs.get((r["fps"], r["protocol"], r["motion_type"]), {})
             ratio = r["peak_speed_p995_ratio"]
-            met = "-" if ratio is None else ("yes" if ratio >= PEAK_TARGET else "no")
+            met = "-" if ratio is None else ("yes" if PEAK_TARGET <= ratio <= 2 - PEAK_TARGET else "no")
             lines.append(
                 f"| {r['fps']:g} fps | {r['protocol'].removeprefix('fast_')} | {r['motion_type']} | "
                 f"{_fmt(ratio, 3)} | {_fmt(given.get('peak_speed_p995_ratio'), 3)} | {met} |"

@@ -171,9 +171,11 @@ JUMP_SHARED = 0.5
 JUMP_RETURN = 0.5
 JUMP_MOST_FRAMES = 12
 #: A flip: the same step of a bone (a joint about its parent, shared by what hangs from it), back
-#: within FLIP_MOST_FRAMES; its least step grows as the frame time to this power (kicks at 24-30 fps
-#: step a shin 10-16 cm in a frame).
+#: within FLIP_MOST_FRAMES and FLIP_MOST_S (a longer wait at low rates pairs a spin's exit with a
+#: later fast step); its least step grows as the frame time to this power (kicks at 24-30 fps step a
+#: shin 10-16 cm in a frame).
 FLIP_MOST_FRAMES = 24
+FLIP_MOST_S = 0.4
 FLIP_RATE_POWER = 1.5
 #: A fault's entry and its exit at most this far apart (seconds) make one fault, every frame between
 #: missing (a longer pairing at low rates joins two solver spins across the real motion between them) ...
@@ -366,12 +368,13 @@ def flipped_bones(
 ) -> npt.NDArray[np.bool_]:
     """(frames, joints) True on the frames where the bone to a joint from its parent has turned off
     its path for a while: a step of the joint about its parent (see JUMP_*), and a step back within
-    FLIP_MOST_FRAMES (a solver's wrong twist turns the limb below and turns it back)."""
+    FLIP_MOST_FRAMES and FLIP_MOST_S (a solver's wrong twist turns the limb below and turns it back)."""
     parents = np.asarray(parents)
     bones = np.zeros_like(np.asarray(joint_positions, dtype=np.float64))
     child = parents >= 0
     bones[:, child] = joint_positions[:, child] - joint_positions[:, parents[child]]
-    return _stepped_off(bones, fps, cm_per_unit, noise_floor_cm, FLIP_MOST_FRAMES, None, FLIP_RATE_POWER)
+    most = min(FLIP_MOST_FRAMES, int(round(FLIP_MOST_S * fps)))
+    return _stepped_off(bones, fps, cm_per_unit, noise_floor_cm, most, None, FLIP_RATE_POWER)
 
 
 def _stepped_off(values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbours, power) -> npt.NDArray[np.bool_]:
