@@ -28,10 +28,9 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import binary_dilation
 
-from eld_blender.core.cleanup import detect_faults
+from eld_blender.core.cleanup import detect_faults, fault_mask
 from eld_blender.core.cmu import read_index, take_model_positions
 from eld_blender.core.contacts import FOOT_POINTS, contact_frames, foot_contacts, point_floor_cm
-from eld_blender.core.detect import FAULT_KINDS
 from eld_blender.core.jointset import (
     CMU_BVH_JOINT_MAP,
     LEFT_KNEE,
@@ -140,7 +139,7 @@ def reference_glitches(
     fast[1:] |= speed > max_speed_mps
     fast[:-1] |= speed > max_speed_mps
     found = detect_faults(truth, np.zeros(truth.shape[:2], bool), bone_lengths(truth[:1])[0], fps=fps)
-    fast |= np.logical_or.reduce([found[kind] for kind in FAULT_KINDS]).any(axis=1)
+    fast |= fault_mask(found).any(axis=1)
     if margin and fast.any():
         fast = binary_dilation(fast, iterations=margin)
     return fast
@@ -406,7 +405,7 @@ def evaluate_faults(takes, fps: float, denoiser, glitches: dict, clean_takes=Non
             continue
         rest = bone_lengths(truth[:1])[0]
         found = detect_faults(truth, np.zeros(truth.shape[:2], bool), rest, 1.0 / denoiser.body_scale(rest), fps=fps)
-        flagged = np.logical_or.reduce([found[kind] for kind in FAULT_KINDS]).any(axis=1)
+        flagged = fault_mask(found).any(axis=1)
         split = "test" if subject in SPLIT["test"] else "train/val"
         for group in (motion_type, "all"):
             counts = alarms.setdefault((split, group), [0, 0])

@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .blocks import frame_blocks, map_blocks
-from .contacts import FOOT_POINTS, contact_frames
+from .contacts import FOOT_POINTS, contact_frames, runs
 from .detect import FAULT_KINDS, SPIKE_MIN_JUMP_CM, bone_length_violations, detect_spikes, find_faults, jitter_cm
 from .geometry import project_bone_lengths, solve_pose
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ResolvedJointMap
@@ -106,7 +106,7 @@ def _most_changed(
     """Per mapped joint's bone: RMS and max change of its position (cm), the frame of the max and
     the frames it had a fault repaired on; those with faults first (most fault frames first), then
     the most changed."""
-    faulty = _fault_frames(found)
+    faulty = fault_mask(found)
     out = []
     for column, m in enumerate(np.flatnonzero(joint_map.mapped)):
         values = change_cm[:, column]
@@ -359,10 +359,10 @@ def detect_faults(
     return found
 
 
-def _fault_frames(found: dict) -> npt.NDArray[np.bool_]:
-    """(frames, 22) where any fault of FAULT_KINDS went in as missing."""
+def fault_mask(found: dict) -> npt.NDArray[np.bool_]:
+    """(frames, 22) where any fault of FAULT_KINDS went in as missing (none where none were looked for)."""
     masks = [found[kind] for kind in FAULT_KINDS if kind in found]
-    return np.logical_or.reduce(masks) if masks else found["spikes"] & False
+    return np.logical_or.reduce(masks) if masks else np.zeros_like(found["spikes"])
 
 
 def scene_frame(first_frame: int, frame_step: float, row: int) -> int | float:
@@ -373,8 +373,8 @@ def scene_frame(first_frame: int, frame_step: float, row: int) -> int | float:
 
 def fault_runs(frames: npt.NDArray[np.bool_]) -> list[tuple[int, int]]:
     """(first, last) of each run of True in a (frames,) mask."""
-    edges = np.diff(np.r_[0, frames.astype(np.int8), 0])
-    return list(zip(np.flatnonzero(edges == 1).tolist(), (np.flatnonzero(edges == -1) - 1).tolist(), strict=True))
+    starts, stops = runs(frames)
+    return list(zip(starts.tolist(), (stops - 1).tolist(), strict=True))
 
 
 def fault_counts(found: dict) -> dict:
@@ -382,7 +382,7 @@ def fault_counts(found: dict) -> dict:
     frames with any fault repaired."""
     return {
         "faults_found": {kind: len(fault_runs(found[kind].any(axis=1))) for kind in FAULT_KINDS if kind in found},
-        "fault_frames_repaired": int(_fault_frames(found).any(axis=1).sum()),
+        "fault_frames_repaired": int(fault_mask(found).any(axis=1).sum()),
     }
 
 

@@ -91,10 +91,19 @@ def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDA
     White noise of sigma per coordinate gives k-th differences of variance C(2k, k) sigma^2, while
     smooth motion shrinks with each difference; the median over frames keeps spikes and bursts of
     fast motion out of it (the median of a chi-square with 3 degrees of freedom is 2.366)."""
+    return _sigma_cm(column_medians(_squared_differences(joint_positions)), cm_per_unit)
+
+
+def _squared_differences(joint_positions: npt.NDArray) -> npt.NDArray[np.float64]:
+    """(frames - k, joints) the squared JITTER_DIFFERENCE_ORDER-th differences, NaN next to missing frames."""
+    differences = np.diff(np.asarray(joint_positions, dtype=np.float64), n=JITTER_DIFFERENCE_ORDER, axis=0)
+    return np.sum(differences**2, axis=-1)
+
+
+def _sigma_cm(median_squared: npt.NDArray, cm_per_unit: float) -> npt.NDArray[np.float64]:
+    """Jitter (cm per coordinate) from the median of :func:`_squared_differences`."""
     k = JITTER_DIFFERENCE_ORDER
-    differences = np.diff(np.asarray(joint_positions, dtype=np.float64), n=k, axis=0)
-    squared = np.sum(differences**2, axis=-1)  # (frames - k, joints), NaN next to missing frames
-    return np.sqrt(column_medians(squared) / (comb(2 * k, k) * 2.366)) * cm_per_unit
+    return np.sqrt(median_squared / (comb(2 * k, k) * 2.366)) * cm_per_unit
 
 
 def jitter_gate(jitter_per_joint_cm: npt.NDArray, fps: float) -> float:
@@ -225,14 +234,14 @@ def local_jitter_cm(joint_positions: npt.NDArray, fps: float, cm_per_unit: float
     k = JITTER_DIFFERENCE_ORDER
     n_frames, n_joints = joint_positions.shape[:2]
     block = max(4 * k, int(round(JITTER_BLOCK_S * fps)))  # a fault of a few frames leaves most of a block
-    squared = np.sum(np.diff(np.asarray(joint_positions, dtype=np.float64), n=k, axis=0) ** 2, axis=-1)
+    squared = _squared_differences(joint_positions)
     n_blocks = max(1, -(-len(squared) // block))
     padded = np.full((n_blocks * block, n_joints), np.nan)
     padded[: len(squared)] = squared
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a block with nothing seen: NaN, then 0
         per_block = np.nanmedian(padded.reshape(n_blocks, block, n_joints), axis=1)
-    per_block = np.nan_to_num(np.sqrt(per_block / (comb(2 * k, k) * 2.366)) * cm_per_unit)
+    per_block = np.nan_to_num(_sigma_cm(per_block, cm_per_unit))
     widest = per_block.copy()
     widest[1:] = np.maximum(widest[1:], per_block[:-1])
     widest[:-1] = np.maximum(widest[:-1], per_block[1:])
