@@ -354,7 +354,7 @@ def detect_faults(
     found = {"spikes": done[0] if done else none, "stretched": done[1] if len(done) > 1 else none}
     if fps is not None:
         seen = ~(missing | found["spikes"])
-        faults = find_faults(np.where(seen[..., None], positions, np.nan), fps, cm_per_unit)
+        faults = find_faults(np.where(seen[..., None], positions, np.nan), fps, cm_per_unit, threads)
         found.update({kind: mask & ~missing for kind, mask in faults.items()})
     return found
 

@@ -13,6 +13,7 @@ from math import comb
 import numpy as np
 import numpy.typing as npt
 
+from .blocks import map_blocks
 from .jointset import MODEL_JOINTS, MODEL_PARENTS
 from .normalize import bone_lengths
 from .rotations import lengths
@@ -71,17 +72,18 @@ def detect_spikes(
         return spikes
     second = joint_positions[2:] - 2 * joint_positions[1:-1] + joint_positions[:-2]  # row r: frame r + 1
     size = lengths(second)
-    median = np.nan_to_num(column_medians(size))
-    spread = 1.4826 * np.nan_to_num(column_medians(np.abs(size - median)))
-    floor = np.maximum(spread, 1e-9)
     middle = size[1:-1]  # frames 2 .. n - 3, with a neighbour row on each side
-    standing_out = (middle - median) / floor > threshold
-    far = middle / 2 >= min_jump  # the jump itself is half the middle second difference
-    echo = np.ones_like(standing_out)
-    for neighbour in (second[:-2], second[2:]):
-        dot = np.einsum("fjk,fjk->fj", neighbour, second[1:-1])
-        echo &= (dot < 0) & (lengths(neighbour) > middle / 3)
-    spikes[2:-2] = np.nan_to_num(standing_out & far & echo).astype(bool)
+    with np.errstate(invalid="ignore"):
+        candidate = middle / 2 >= min_jump  # the jump itself is half the middle second difference
+        for neighbour in (second[:-2], second[2:]):
+            dot = np.einsum("fjk,fjk->fj", neighbour, second[1:-1])
+            candidate &= (dot < 0) & (lengths(neighbour) > middle / 3)
+    columns = np.flatnonzero(candidate.any(axis=0))  # the medians, most of the time: only where needed
+    if len(columns):
+        median = np.nan_to_num(column_medians(size[:, columns]))
+        floor = np.maximum(1.4826 * np.nan_to_num(column_medians(np.abs(size[:, columns] - median))), 1e-9)
+        with np.errstate(invalid="ignore"):
+            spikes[2:-2, columns] = candidate[:, columns] & ((middle[:, columns] - median) / floor > threshold)
     return spikes
 
 
@@ -238,15 +240,31 @@ def local_jitter_cm(joint_positions: npt.NDArray, fps: float, cm_per_unit: float
     n_blocks = max(1, -(-len(squared) // block))
     padded = np.full((n_blocks * block, n_joints), np.nan)
     padded[: len(squared)] = squared
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a block with nothing seen: NaN, then 0
-        per_block = np.nanmedian(padded.reshape(n_blocks, block, n_joints), axis=1)
+    per_block = _block_medians(padded.reshape(n_blocks, block, n_joints))
     per_block = np.nan_to_num(_sigma_cm(per_block, cm_per_unit))
     widest = per_block.copy()
     widest[1:] = np.maximum(widest[1:], per_block[:-1])
     widest[:-1] = np.maximum(widest[:-1], per_block[1:])
     rows = np.minimum((np.arange(max(n_frames - 1, 0)) + k // 2) // block, n_blocks - 1)  # a step's block
     return widest[rows]
+
+
+def _block_medians(blocks: npt.NDArray) -> npt.NDArray[np.float64]:
+    """(blocks, columns) the median of each (blocks, rows, columns) block's column over its finite
+    values, NaN where none: as ``np.nanmedian(blocks, axis=1)``, which is several times slower; only
+    the columns with a NaN in a block loop."""
+    seen = np.isfinite(blocks)
+    partly = ~seen.all(axis=1)
+    some = np.nonzero(partly & seen.any(axis=1))
+    if len(some[0]) > len(blocks):  # missing frames all over the take: nanmedian at once
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a block with nothing seen: NaN
+            return np.nanmedian(blocks, axis=1)
+    out = np.median(np.where(seen, blocks, 0.0), axis=1)
+    out[partly] = np.nan
+    for b, j in zip(*some, strict=True):  # loops over the few blocks with a missing frame
+        out[b, j] = np.median(blocks[b, seen[b, :, j], j])
+    return out
 
 
 def descendants(parents: npt.NDArray[np.int64] = MODEL_PARENTS) -> npt.NDArray[np.bool_]:
@@ -293,15 +311,24 @@ def fast_joints(
     above its own steps and more than its ``noise_floor_cm`` (per step and joint, or per joint)."""
     step_cm = lengths(np.diff(joint_positions, axis=0)) * cm_per_unit
     with np.errstate(invalid="ignore"):
-        return (step_cm * fps / 100.0 > FAULT_SPEED_MPS) & (step_cm > noise_floor_cm) & _standing_out(step_cm)
+        fast = (step_cm * fps / 100.0 > FAULT_SPEED_MPS) & (step_cm > noise_floor_cm)
+    return _standing_out(step_cm, fast)
 
 
-def _standing_out(values: npt.NDArray, threshold: float = FAULT_THRESHOLD) -> npt.NDArray[np.bool_]:
-    """(rows, columns) True where a value is ``threshold`` robust deviations above its column's median."""
-    median = np.nan_to_num(column_medians(values))
-    spread = np.maximum(1.4826 * np.nan_to_num(column_medians(np.abs(values - median))), 1e-9)
-    with np.errstate(invalid="ignore"):
-        return (values - median) / spread > threshold
+def _standing_out(
+    values: npt.NDArray, candidates: npt.NDArray[np.bool_], threshold: float = FAULT_THRESHOLD
+) -> npt.NDArray[np.bool_]:
+    """(rows, columns) True where a ``candidates`` value is ``threshold`` robust deviations above its
+    column's median (the medians, most of the time, worked out only for columns with a candidate)."""
+    out = np.zeros(values.shape, dtype=bool)
+    columns = np.flatnonzero(candidates.any(axis=0))
+    if len(columns):
+        seen = values[:, columns]
+        median = np.nan_to_num(column_medians(seen))
+        spread = np.maximum(1.4826 * np.nan_to_num(column_medians(np.abs(seen - median))), 1e-9)
+        with np.errstate(invalid="ignore"):
+            out[:, columns] = candidates[:, columns] & ((seen - median) / spread > threshold)
+    return out
 
 
 def spinning_bones(
@@ -325,7 +352,7 @@ def spinning_bones(
         angle = np.arccos(np.clip(cosine, -1.0, 1.0))
         moved_cm = lengths(after - before) * cm_per_unit
         floor = np.maximum(SPIN_MIN_CM, np.broadcast_to(noise_floor_cm, moved_cm.shape[:1] + (len(parents),))[:, child])
-        turning = (angle > limit) & held & (moved_cm > floor) & _standing_out(angle)
+        turning = _standing_out(angle, (angle > limit) & held & (moved_cm > floor))
     out = np.zeros((len(joint_positions) - 1, joint_positions.shape[1]), dtype=bool)
     out[:, child] = turning
     return out
@@ -402,7 +429,7 @@ def _stepped_off(values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbou
     with np.errstate(invalid="ignore"):
         least = np.maximum(JUMP_MIN_CM * max(1.0, JUMP_FULL_FPS / fps) ** power, noise_floor_cm)
         large = size * cm_per_unit >= least
-    candidate = large & _standing_out(size, JUMP_THRESHOLD)
+    candidate = _standing_out(size, large, JUMP_THRESHOLD)
     with np.errstate(invalid="ignore"):  # the step itself, not the half-size echoes either side of it
         candidate[1:-1] &= (size[1:-1] >= size[:-2]) & (size[1:-1] >= size[2:])
     for j in np.flatnonzero(candidate[:, 1:].any(axis=0)) + 1:  # loops over joints with candidates, then over them
@@ -431,20 +458,25 @@ def find_faults(
     joint_positions: npt.NDArray,  # (frames, 22, 3), NaN where missing
     fps: float,
     cm_per_unit: float = 1.0,
+    threads: int = 1,  # the finders run side by side on up to this many threads (0: every core)
 ) -> dict[str, npt.NDArray[np.bool_]]:
     """Kind (FAULT_KINDS) -> (frames, 22) the frames and joints of each kind of fault: joints too
     fast, bones spinning (the joint and those below it), left and right limbs swapped, one joint
     jumped off for a few frames."""
     margin, span = int(round(FAULT_MARGIN_S * fps)), int(round(FAULT_SPAN_S * fps))
     floor = FAULT_NOISE_MULTIPLE * local_jitter_cm(joint_positions, fps, cm_per_unit)  # (steps, joints) cm
+    finders = (spinning_bones, jumping_joints, flipped_bones, fast_joints)  # the slowest first: threads end together
+    spinning, jumping, flipped, fast = map_blocks(
+        lambda finder: finder(joint_positions, fps, cm_per_unit, floor), finders, threads
+    )
     below = descendants().astype(np.uint8)
-    spins = (spinning_bones(joint_positions, fps, cm_per_unit, floor).astype(np.uint8) @ below) > 0
-    flips = (flipped_bones(joint_positions, fps, cm_per_unit, floor).astype(np.uint8) @ below) > 0  # and below it
+    spins = (spinning.astype(np.uint8) @ below) > 0
+    flips = (flipped.astype(np.uint8) @ below) > 0  # and below it
     return {
-        "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin, span),
+        "fast": fault_spans(fast, margin, span),
         "spins": fault_spans(spins, margin, span) | widened(flips, FAULT_STEP_MARGIN_FRAMES),
         "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), 0, SWAP_SPAN_FRAMES),  # +1 frame
-        "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit, floor), FAULT_STEP_MARGIN_FRAMES),
+        "jumps": widened(jumping, FAULT_STEP_MARGIN_FRAMES),
     }
 
 

@@ -119,7 +119,8 @@ def turned_between(offsets: npt.NDArray, known: npt.NDArray[np.bool_]) -> npt.ND
     the length in proportion): such a bone keeps its length instead of shrinking through its parent,
     as the line would take it. Straight where an end has no direction (zero length) or the two point
     opposite ways."""
-    frames = np.arange(len(offsets))
+    offsets = np.asarray(offsets, dtype=np.float64)
+    frames = np.flatnonzero(~known)  # only the unknown frames are worked out
     seen = np.flatnonzero(known)
     before = seen[np.clip(np.searchsorted(seen, frames, side="right") - 1, 0, len(seen) - 1)]
     after = seen[np.clip(np.searchsorted(seen, frames, side="left"), 0, len(seen) - 1)]
@@ -134,7 +135,9 @@ def turned_between(offsets: npt.NDArray, known: npt.NDArray[np.bool_]) -> npt.ND
         turned *= (1 - t) * start_length + t * end_length
     straight = (1 - t) * start + t * end
     usable = (angle > np.radians(TURN_FILL_DEG)) & (sine > 1e-3) & (start_length > 1e-9) & (end_length > 1e-9)
-    return np.where(known[:, None], offsets, np.where(usable, turned, straight))
+    out = offsets.copy()
+    out[frames] = np.where(usable, turned, straight)
+    return out
 
 
 def heading_yaw(joint_positions: npt.NDArray) -> float:
