@@ -48,10 +48,23 @@ def column_medians(values: npt.NDArray) -> npt.NDArray[np.float64]:
     out = np.full(values.shape[1], np.nan)
     full = seen.all(axis=0)
     if len(values) and full.any():
-        out[full] = np.median(values[:, full], axis=0)
+        out[full] = last_axis_medians(values[:, full].T)
     for j in np.flatnonzero(~full & seen.any(axis=0)):
         out[j] = np.median(values[seen[:, j], j])
     return out
+
+
+def last_axis_medians(values: npt.NDArray) -> npt.NDArray[np.float64]:
+    """(...,) the median over the last axis of finite ``values`` (..., n), n > 0: as ``np.median``,
+    the same numbers, about 4x faster (one partition of a contiguous copy instead of two, strided)."""
+    rows = np.array(values, dtype=np.float64, order="C")  # a copy, partitioned in place
+    n = rows.shape[-1]
+    middle = n // 2
+    rows.partition(middle, axis=-1)
+    upper = rows[..., middle]
+    if n % 2:
+        return upper
+    return (rows[..., :middle].max(axis=-1) + upper) / 2
 
 
 def detect_spikes(
@@ -203,6 +216,9 @@ SWAP_LIMBS = (
     (("lShin", "lFoot", "lFoot_end"), ("rShin", "rFoot", "rFoot_end")),
     (("lForeArm", "lHand", "lHand_end"), ("rForeArm", "rHand", "rHand_end")),
 )
+#: Takes up to this many frames run the fault finders side by side; longer ones one at a time
+#: (each holds several copies of the take: side by side they would set the cleanup's peak memory).
+FAULT_THREAD_FRAMES = 20_000
 FAULT_KINDS = ("fast", "spins", "swaps", "jumps")
 #: How a summary names each kind of fault: (one, more)
 FAULT_WORDS = {
@@ -260,7 +276,7 @@ def _block_medians(blocks: npt.NDArray) -> npt.NDArray[np.float64]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a block with nothing seen: NaN
             return np.nanmedian(blocks, axis=1)
-    out = np.median(np.where(seen, blocks, 0.0), axis=1)
+    out = last_axis_medians(np.swapaxes(np.where(seen, blocks, 0.0), 1, 2))
     out[partly] = np.nan
     for b, j in zip(*some, strict=True):  # loops over the few blocks with a missing frame
         out[b, j] = np.median(blocks[b, seen[b, :, j], j])
@@ -467,11 +483,13 @@ def find_faults(
     floor = FAULT_NOISE_MULTIPLE * local_jitter_cm(joint_positions, fps, cm_per_unit)  # (steps, joints) cm
     finders = (spinning_bones, jumping_joints, flipped_bones, fast_joints)  # the slowest first: threads end together
     spinning, jumping, flipped, fast = map_blocks(
-        lambda finder: finder(joint_positions, fps, cm_per_unit, floor), finders, threads
+        lambda finder: finder(joint_positions, fps, cm_per_unit, floor),
+        finders,
+        threads if len(joint_positions) <= FAULT_THREAD_FRAMES else 1,
     )
-    below = descendants().astype(np.uint8)
-    spins = (spinning.astype(np.uint8) @ below) > 0
-    flips = (flipped.astype(np.uint8) @ below) > 0  # and below it
+    below = descendants().astype(np.float32)  # a float product: BLAS (integer products are not), exact for 0 and 1
+    spins = (spinning.astype(np.float32) @ below) > 0
+    flips = (flipped.astype(np.float32) @ below) > 0  # and below it
     return {
         "fast": fault_spans(fast, margin, span),
         "spins": fault_spans(spins, margin, span) | widened(flips, FAULT_STEP_MARGIN_FRAMES),

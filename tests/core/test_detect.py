@@ -65,3 +65,31 @@ def test_fill_gaps_faults_leave_known_missing_joints_alone_and_can_skip_the_bone
     only = detect_faults(noisy, missing, rest, check_bone_lengths=False)
     np.testing.assert_array_equal(only["spikes"], spikes)
     assert not only["stretched"].any()
+
+
+def test_the_fast_medians_are_numpys_medians_with_missing_values_left_out():
+    """The detectors' medians (one partition of a contiguous copy, a loop only over columns with a
+    gap) give exactly numpy's numbers: a threshold decided on them decides the same frames."""
+    import warnings
+
+    from eld_blender.core.detect import _block_medians, column_medians, last_axis_medians
+
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 10, 11, 1000, 1001):
+        values = rng.standard_normal((n, 6))
+        values[:, 1] = 1.0  # ties
+        assert np.array_equal(last_axis_medians(values.T), np.median(values, axis=0))
+        values[rng.random(values.shape) < 0.1] = np.nan  # scattered gaps
+        values[: n // 2, 2], values[:, 3] = np.nan, np.nan  # a long gap, a joint never seen
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # nanmedian of a column with nothing seen
+            expected = np.nanmedian(values, axis=0)
+        assert np.array_equal(column_medians(values), expected, equal_nan=True)
+    for share in (0.0, 0.002, 0.2):  # no gaps, a few blocks with one, gaps all over
+        blocks = rng.standard_normal((40, 60, 22))
+        blocks[rng.random(blocks.shape) < share] = np.nan
+        blocks[5, :, 4] = np.nan
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            expected = np.nanmedian(blocks, axis=1)
+        assert np.array_equal(_block_medians(blocks), expected, equal_nan=True)
