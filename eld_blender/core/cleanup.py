@@ -354,7 +354,9 @@ def detect_faults(
     found = {"spikes": done[0] if done else none, "stretched": done[1] if len(done) > 1 else none}
     if fps is not None:
         seen = ~(missing | found["spikes"])
-        faults = find_faults(np.where(seen[..., None], positions, np.nan), fps, cm_per_unit, threads)
+        # joint-major as the finders work (detect.joint_major), so not copied again there
+        seen_positions = np.where(seen.T[..., None], np.swapaxes(positions, 0, 1), np.nan)
+        faults = find_faults(np.swapaxes(seen_positions, 0, 1), fps, cm_per_unit)
         found.update({kind: mask & ~missing for kind, mask in faults.items()})
     return found
 

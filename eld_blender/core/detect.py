@@ -13,7 +13,6 @@ from math import comb
 import numpy as np
 import numpy.typing as npt
 
-from .blocks import map_blocks
 from .jointset import MODEL_JOINTS, MODEL_PARENTS
 from .normalize import bone_lengths
 from .rotations import lengths
@@ -216,9 +215,6 @@ SWAP_LIMBS = (
     (("lShin", "lFoot", "lFoot_end"), ("rShin", "rFoot", "rFoot_end")),
     (("lForeArm", "lHand", "lHand_end"), ("rForeArm", "rHand", "rHand_end")),
 )
-#: Takes up to this many frames run the fault finders side by side; longer ones one at a time
-#: (each holds several copies of the take: side by side they would set the cleanup's peak memory).
-FAULT_THREAD_FRAMES = 20_000
 FAULT_KINDS = ("fast", "spins", "swaps", "jumps")
 #: How a summary names each kind of fault: (one, more)
 FAULT_WORDS = {
@@ -474,28 +470,28 @@ def find_faults(
     joint_positions: npt.NDArray,  # (frames, 22, 3), NaN where missing
     fps: float,
     cm_per_unit: float = 1.0,
-    threads: int = 1,  # the finders run side by side on up to this many threads (0: every core)
 ) -> dict[str, npt.NDArray[np.bool_]]:
     """Kind (FAULT_KINDS) -> (frames, 22) the frames and joints of each kind of fault: joints too
     fast, bones spinning (the joint and those below it), left and right limbs swapped, one joint
     jumped off for a few frames."""
     margin, span = int(round(FAULT_MARGIN_S * fps)), int(round(FAULT_SPAN_S * fps))
+    joint_positions = joint_major(joint_positions)
     floor = FAULT_NOISE_MULTIPLE * local_jitter_cm(joint_positions, fps, cm_per_unit)  # (steps, joints) cm
-    finders = (spinning_bones, jumping_joints, flipped_bones, fast_joints)  # the slowest first: threads end together
-    spinning, jumping, flipped, fast = map_blocks(
-        lambda finder: finder(joint_positions, fps, cm_per_unit, floor),
-        finders,
-        threads if len(joint_positions) <= FAULT_THREAD_FRAMES else 1,
-    )
     below = descendants().astype(np.float32)  # a float product: BLAS (integer products are not), exact for 0 and 1
-    spins = (spinning.astype(np.float32) @ below) > 0
-    flips = (flipped.astype(np.float32) @ below) > 0  # and below it
+    spins = (spinning_bones(joint_positions, fps, cm_per_unit, floor).astype(np.float32) @ below) > 0
+    flips = (flipped_bones(joint_positions, fps, cm_per_unit, floor).astype(np.float32) @ below) > 0  # and below it
     return {
-        "fast": fault_spans(fast, margin, span),
+        "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin, span),
         "spins": fault_spans(spins, margin, span) | widened(flips, FAULT_STEP_MARGIN_FRAMES),
         "swaps": fault_spans(swapped_limbs(joint_positions, cm_per_unit, floor), 0, SWAP_SPAN_FRAMES),  # +1 frame
-        "jumps": widened(jumping, FAULT_STEP_MARGIN_FRAMES),
+        "jumps": widened(jumping_joints(joint_positions, fps, cm_per_unit, floor), FAULT_STEP_MARGIN_FRAMES),
     }
+
+
+def joint_major(values: npt.NDArray) -> npt.NDArray[np.float64]:
+    """(frames, joints, ...) float64 with each joint's frames side by side in memory (a copy unless
+    they already are): the finders work per joint and take medians over frames, a third faster so."""
+    return np.swapaxes(np.ascontiguousarray(np.swapaxes(values, 0, 1), dtype=np.float64), 0, 1)
 
 
 def widened(mask: npt.NDArray[np.bool_], frames: int) -> npt.NDArray[np.bool_]:
