@@ -445,11 +445,10 @@ def _stepped_off(values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbou
     with np.errstate(invalid="ignore"):  # the step itself, not the half-size echoes either side of it
         candidate[1:-1] &= (size[1:-1] >= size[:-2]) & (size[1:-1] >= size[2:])
     for j in np.flatnonzero(candidate[:, 1:].any(axis=0)) + 1:  # loops over joints with candidates, then over them
-        alone = candidate[:, j]
-        if neighbours is not None:
-            taken = np.nan_to_num(size[:, neighbours[j]])  # a neighbour not seen takes none of it
-            alone = alone & np.all(taken <= JUMP_SHARED * size[:, j : j + 1], axis=1)
-        steps = np.flatnonzero(alone)
+        steps = np.flatnonzero(candidate[:, j])
+        if neighbours is not None:  # only the steps its neighbours do not share
+            taken = np.nan_to_num(size[np.ix_(steps, neighbours[j])])  # a neighbour not seen takes none of it
+            steps = steps[np.all(taken <= JUMP_SHARED * size[steps, j][:, None], axis=1)]
         k = 0
         while k < len(steps):
             a = steps[k]
