@@ -354,8 +354,8 @@ def detect_faults(
     found = {"spikes": done[0] if done else none, "stretched": done[1] if len(done) > 1 else none}
     if fps is not None:
         seen = ~(missing | found["spikes"])
-        # joint-major as the finders work (detect.joint_major), so not copied again there
-        seen_positions = np.where(seen.T[..., None], np.swapaxes(positions, 0, 1), np.nan)
+        seen_positions = np.swapaxes(positions, 0, 1).copy()  # joint-major as the finders work (detect.joint_major)
+        seen_positions[~seen.T] = np.nan
         faults = find_faults(np.swapaxes(seen_positions, 0, 1), fps, cm_per_unit)
         found.update({kind: mask & ~missing for kind, mask in faults.items()})
     return found

@@ -54,8 +54,9 @@ def column_medians(values: npt.NDArray) -> npt.NDArray[np.float64]:
 
 
 def last_axis_medians(values: npt.NDArray) -> npt.NDArray[np.float64]:
-    """(...,) the median over the last axis of finite ``values`` (..., n), n > 0: as ``np.median``,
-    the same numbers, about 4x faster (one partition of a contiguous copy instead of two, strided)."""
+    """(...,) the median over the last axis of ``values`` (..., n) without NaN, n > 0, as float64: as
+    ``np.median`` of float64 values, the same numbers, about 4x faster (one partition of a contiguous
+    copy instead of two, strided)."""
     rows = np.array(values, dtype=np.float64, order="C")  # a copy, partitioned in place
     n = rows.shape[-1]
     middle = n // 2
@@ -262,10 +263,10 @@ def local_jitter_cm(joint_positions: npt.NDArray, fps: float, cm_per_unit: float
 
 
 def _block_medians(blocks: npt.NDArray) -> npt.NDArray[np.float64]:
-    """(blocks, columns) the median of each (blocks, rows, columns) block's column over its finite
-    values, NaN where none: as ``np.nanmedian(blocks, axis=1)``, which is several times slower; only
+    """(blocks, columns) the median of each (blocks, rows, columns) block's column over its values
+    other than NaN, NaN where none: as ``np.nanmedian(blocks, axis=1)``, which is several times slower; only
     the columns with a NaN in a block loop."""
-    seen = np.isfinite(blocks)
+    seen = ~np.isnan(blocks)
     partly = ~seen.all(axis=1)
     some = np.nonzero(partly & seen.any(axis=1))
     if len(some[0]) > len(blocks):  # missing frames all over the take: nanmedian at once

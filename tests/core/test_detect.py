@@ -85,10 +85,15 @@ def test_the_fast_medians_are_numpys_medians_with_missing_values_left_out():
             warnings.simplefilter("ignore", RuntimeWarning)  # nanmedian of a column with nothing seen
             expected = np.nanmedian(values, axis=0)
         assert np.array_equal(column_medians(values), expected, equal_nan=True)
-    for share in (0.0, 0.002, 0.2):  # no gaps, a few blocks with one, gaps all over
+    for share in (
+        0.0,
+        0.002,
+        0.2,
+    ):  # no gaps, a few blocks with one, gaps all over (an infinite value kept, as numpy keeps it)
         blocks = rng.standard_normal((40, 60, 22))
         blocks[rng.random(blocks.shape) < share] = np.nan
         blocks[5, :, 4] = np.nan
+        blocks[7, :3, 2] = np.inf
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             expected = np.nanmedian(blocks, axis=1)
