@@ -111,16 +111,20 @@ class Denoiser:
         if share < 1.0:
             cleaned = self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths)
         if keep_foot_contacts:
-            cleaned = self.hold_feet(cleaned, share, rest_lengths_cm, fps)
+            cleaned = self.hold_feet(cleaned, share, rest_lengths_cm, fps, level)
         return cleaned, share, level
 
-    def hold_feet(self, cleaned, share: float, rest_lengths_cm=None, fps: float | None = None) -> npt.NDArray:
+    def hold_feet(
+        self, cleaned, share: float, rest_lengths_cm=None, fps: float | None = None, jitter_cm: float = float("nan")
+    ) -> npt.NDArray:
         """Keep Foot Contacts on a cleanup that took ``share`` of the model's correction: planted
-        feet held by that share (core.feet); a take the gate left alone (share 0) keeps its feet."""
+        feet held by that share (core.feet), the planted limits of a take with ``jitter_cm`` (its
+        estimate before the cleanup); a take the gate left alone (share 0) keeps its feet."""
         if share <= 0.0:
             return cleaned
         cm_per_unit = 1.0 / self.body_scale(rest_lengths_cm)
-        return hold_feet(cleaned, self.settings.fps if fps is None else fps, cm_per_unit, weight=min(share, 1.0))
+        fps = self.settings.fps if fps is None else fps
+        return hold_feet(cleaned, fps, cm_per_unit, weight=min(share, 1.0), jitter_cm=jitter_cm)
 
     def denoise(
         self,

@@ -166,8 +166,8 @@ def run_methods(noisy, missing, fps, rest_lengths, params, models, kind: str):
     for label, (denoiser, addon) in models.items():
         if addon:  # with Keep Foot Contacts (the add-on's default), and without it beside
             given = addon_missing(noisy, missing, denoiser, rest_lengths, fps)
-            plain, share, _ = denoiser.gated_denoise(noisy, given, rest_lengths, enforce_bone_lengths=True, fps=fps)
-            out[label] = denoiser.hold_feet(plain, share, rest_lengths, fps)
+            plain, share, level = denoiser.gated_denoise(noisy, given, rest_lengths, enforce_bone_lengths=True, fps=fps)
+            out[label] = denoiser.hold_feet(plain, share, rest_lengths, fps, level)
             out[f"{label}{FEET_OFF}"] = plain
         else:
             out[label] = denoiser.denoise(noisy, missing, rest_lengths, enforce_bone_lengths=False, fps=fps)
@@ -378,8 +378,8 @@ def evaluate_faults(takes, fps: float, denoiser, glitches: dict, clean_takes=Non
             noisy, missing, faults = protocol_faults(truth, protocol, take_seed(name, protocol))
             rest = bone_lengths(truth[:1])[0]
             given = addon_missing(noisy, missing, denoiser, rest, fps)
-            plain, share, _ = denoiser.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
-            repaired = denoiser.hold_feet(plain, share, rest, fps)
+            plain, share, level = denoiser.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
+            repaired = denoiser.hold_feet(plain, share, rest, fps, level)
             linear = baselines.linear_fill(np.where(given[..., None], np.nan, noisy))
             scored = faults & ~glitches[name][:, None]
             for group in (motion_type, "all"):

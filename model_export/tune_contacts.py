@@ -1,7 +1,7 @@
 """Choose the foot-contact limits (eld_blender/core/contacts.py) and the hold of Keep Foot Contacts
 (eld_blender/core/feet.py) on the training and validation subjects.
 
-    python -m model_export.tune_contacts [--data ../shared/data/cmu] [--hold]
+    python -m model_export.tune_contacts [--data ../shared/data/cmu] [--hold | --floor]
 
 Contacts are labelled on each clean take and found on the shipped `eld`'s cleanup of it (feet not
 held) with 1 cm jitter and at SNR 20, at 120 and 30 fps. Each setting of the grid is scored by its
@@ -14,6 +14,8 @@ joint. A setting is allowed if its RMSE is at most 1.01x the cleanup's without a
 (motion type, rate, protocol), the protocols being 1 cm jitter, SNR 20, spikes and occlusions; of
 those and "not held", the lowest mean skate over the (rate, protocol) cells of 1 cm jitter and SNR
 20, the motion types pooled, wins; ties go to the first (not held, then grid order).
+``--floor`` chooses, by the same rule on the same cleanups, only how the shipped holds' planted speed
+floor rises with the take's estimated jitter (FLOOR_PER_JITTER), the rest of each hold kept.
 The test subjects are not read.
 """
 
@@ -64,6 +66,9 @@ HOLD_GRID = dict(
     still_floor_cm_s=(5.0, 10.0),
     blend_s=(0.05, 0.1),
 )
+#: ``--floor``: the planted speed floor per cm of the take's estimated jitter (feet.HoldSettings), tried
+#: on each band's shipped hold, the rest of it kept
+FLOOR_PER_JITTER = (0.0, 5.0, 10.0, 20.0, 30.0, 40.0)
 #: each band of HOLDS is chosen on these rates
 HOLD_RATES = {UPSAMPLE_BELOW_FPS: (24.0, 30.0), float("inf"): (60.0, 120.0)}
 
@@ -88,9 +93,9 @@ def cleaned_takes(
             for protocol in (protocols[n] for n in names):
                 noisy, missing = protocol_corruption(truth, protocol, take_seed(name, protocol))
                 given = addon_missing(noisy, missing, denoiser, rest, fps)
-                plain, share, _ = denoiser.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
+                plain, share, level = denoiser.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
                 cleaned.append(plain)
-                shares.append(share)
+                shares.append((share, level))
             out.append((entry.motion_type, fps, truth, cleaned, shares, 1.0 / denoiser.body_scale(rest)))
     return out
 
@@ -118,8 +123,8 @@ def hold_sums(takes, settings: HoldSettings | None) -> dict[tuple, np.ndarray]:
     sums: dict[tuple, np.ndarray] = {}
     for motion, fps, truth, cleaned, shares, cm_per_unit in takes:
         contacts = contact_frames(truth, fps)
-        for name, estimate, share in zip(HOLD_PROTOCOLS, cleaned, shares, strict=True):
-            held = hold_feet(estimate, fps, cm_per_unit, weight=min(share, 1.0), settings=settings)
+        for name, estimate, (share, level) in zip(HOLD_PROTOCOLS, cleaned, shares, strict=True):
+            held = hold_feet(estimate, fps, cm_per_unit, weight=min(share, 1.0), settings=settings, jitter_cm=level)
             slides = contact_slides_cm(held, contacts, fps)
             cell = sums.setdefault((motion, fps, name), np.zeros(4))
             cell += [slides.sum(), len(slides), np.sum((held - truth) ** 2), truth.size]
@@ -147,8 +152,15 @@ def _skate(pooled: dict[tuple, tuple[float, float]]) -> float:
     return float(np.mean([s for (_f, p), (s, _r) in pooled.items() if p in PROTOCOL_NAMES]))
 
 
-def tune_hold(takes) -> dict[float, HoldSettings | None]:
-    """Each band of HOLDS chosen by the rule at the top, on its rates; prints every setting."""
+def floor_grid(below: float):
+    """``--floor``: the band's shipped hold with each FLOOR_PER_JITTER."""
+    shipped = dict(HOLDS)[below]
+    return (replace(shipped, floor_per_jitter=k) for k in FLOOR_PER_JITTER)
+
+
+def tune_hold(takes, grid=lambda below: hold_grid()) -> dict[float, HoldSettings | None]:
+    """Each band of HOLDS chosen by the rule at the top, on its rates, from ``grid(band)``; prints
+    every setting."""
     chosen = {}
     for below, rates in HOLD_RATES.items():
         band = [t for t in takes if t[1] in rates]
@@ -158,7 +170,7 @@ def tune_hold(takes) -> dict[float, HoldSettings | None]:
             f"{f:g} fps {p} skate {s:.4f} RMSE {r:.4f}" for (f, p), (s, r) in plain.items()
         ))  # fmt: skip
         best = (_skate(plain), None)
-        for settings in hold_grid():
+        for settings in grid(below):
             sums = hold_sums(band, settings)
             skate = _skate(scores(sums, True))
             cells = scores(sums, False)
@@ -168,7 +180,8 @@ def tune_hold(takes) -> dict[float, HoldSettings | None]:
             c = settings.contacts
             verdict = "" if allowed else " (not allowed)"
             print(f"  reach {settings.reach_s} s, still {c.still_on:g}/{c.still_off:g} (floor {c.still_floor_cm_s:g} "
-                  f"cm/s), blend {settings.blend_s:g} s: skate {skate:.4f}, worst RMSE ratio {ratio:.4f} "
+                  f"cm/s, {settings.floor_per_jitter:g} per cm of jitter), blend {settings.blend_s:g} s: skate "
+                  f"{skate:.4f}, worst RMSE ratio {ratio:.4f} "
                   f"({worst[0]}, {worst[1]:g} fps, {worst[2]}){verdict}", flush=True)  # fmt: skip
             if allowed and skate < best[0]:
                 best = (skate, settings)
@@ -182,10 +195,14 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"))
     parser.add_argument("--hold", action="store_true", help="choose the hold of Keep Foot Contacts instead")
+    parser.add_argument(
+        "--floor", action="store_true", help="choose only the shipped holds' floor per cm of jitter (FLOOR_PER_JITTER)"
+    )
     args = parser.parse_args(argv)
-    if args.hold:
+    if args.hold or args.floor:
         rates = tuple(r for v in HOLD_RATES.values() for r in v)
-        tune_hold(cleaned_takes(args.data, motions=None, rates=rates, names=HOLD_PROTOCOLS))
+        takes = cleaned_takes(args.data, motions=None, rates=rates, names=HOLD_PROTOCOLS)
+        tune_hold(takes, floor_grid) if args.floor else tune_hold(takes)
         return 0
     takes = cleaned_takes(args.data)
     best = None

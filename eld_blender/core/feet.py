@@ -33,6 +33,15 @@ class HoldSettings:
     contacts: ContactSettings  # the spans held: planted, stricter than the contacts counted (no heel roll)
     blend_s: float  # the hold eases in and out over this either side of a span
     reach_s: float | None  # each frame held to the local line through its span's frames this near (None: all)
+    floor_per_jitter: float = 0.0  # the planted speed floor rises this much (cm/s) a cm of jitter above HELD_JITTER_CM
+
+
+#: The jitter the holds' limits were chosen at (the 1 cm jitter protocol's takes, cm): up to it a
+#: take keeps them, above it the planted speed floor rises (HoldSettings.floor_per_jitter) ...
+HELD_JITTER_CM = 1.0
+#: ... up to this much jitter (cm), the noisiest of the takes the rise was chosen on (SNR 20): a
+#: noisier take gets the floor of this one, not one extrapolated past what was measured.
+RISE_JITTER_MOST_CM = 3.0
 
 
 def planted(still_on: float, still_floor_cm_s: float) -> ContactSettings:
@@ -42,11 +51,12 @@ def planted(still_on: float, still_floor_cm_s: float) -> ContactSettings:
 
 
 #: The shipped holds, chosen on the training and validation subjects (``python -m
-#: model_export.tune_contacts --hold``): (rates below this, the hold). Takes below
-#: UPSAMPLE_BELOW_FPS are cleaned at twice their rate and keep more slide than the capture's.
+#: model_export.tune_contacts --hold``, then ``--floor`` for ``floor_per_jitter``): (rates below this,
+#: the hold). Takes below UPSAMPLE_BELOW_FPS are cleaned at twice their rate and keep more slide than
+#: the capture's.
 HOLDS: tuple[tuple[float, HoldSettings | None], ...] = (
-    (UPSAMPLE_BELOW_FPS, HoldSettings(planted(0.05, 10.0), blend_s=0.05, reach_s=0.2)),
-    (float("inf"), HoldSettings(planted(0.02, 5.0), blend_s=0.1, reach_s=0.2)),
+    (UPSAMPLE_BELOW_FPS, HoldSettings(planted(0.05, 10.0), blend_s=0.05, reach_s=0.2, floor_per_jitter=30.0)),
+    (float("inf"), HoldSettings(planted(0.02, 5.0), blend_s=0.1, reach_s=0.2, floor_per_jitter=20.0)),
 )
 
 
@@ -159,12 +169,24 @@ def two_bone_ik(
     return new_knee, hip + span[:, None] * axis, solved
 
 
+def planted_limits(settings: HoldSettings, jitter_cm: float = float("nan")) -> ContactSettings:
+    """The planted limits of ``settings`` for a take with ``jitter_cm`` of estimated jitter: a noisier
+    take's still foot moves faster in the cleanup, so the speed floor rises with the jitter above
+    HELD_JITTER_CM (``floor_per_jitter`` cm/s a cm), up to RISE_JITTER_MOST_CM."""
+    above = min(float(jitter_cm), RISE_JITTER_MOST_CM) - HELD_JITTER_CM if np.isfinite(jitter_cm) else 0.0
+    if settings.floor_per_jitter <= 0.0 or above <= 0.0:
+        return settings.contacts
+    floor = settings.contacts.still_floor_cm_s + settings.floor_per_jitter * above
+    return replace(settings.contacts, still_floor_cm_s=floor)
+
+
 def hold_feet(
     joint_positions: npt.NDArray,  # (frames, 22, 3) cleaned, finite
     fps: float,
     cm_per_unit: float = 1.0,
     weight: float = 1.0,  # how much of the hold to take (the share of the cleanup the take asked for)
     settings: HoldSettings | None | str = "shipped",  # "shipped": the hold for this rate (HOLDS)
+    jitter_cm: float = float("nan"),  # the take's estimated jitter before the cleanup (NaN: not known)
 ) -> npt.NDArray[np.float64]:
     """The positions with each planted foot point held in place (see the module's text); the other
     joints unchanged. Vectorised over frames; a loop over the two feet and their spans."""
@@ -172,6 +194,7 @@ def hold_feet(
     settings = hold_settings(fps) if settings == "shipped" else settings
     if settings is None or weight <= 0.0 or len(out) < 2:
         return out
+    contacts = planted_limits(settings, jitter_cm)
     blend_frames = frames_in(settings.blend_s, fps)
     reach = None if settings.reach_s is None else frames_in(settings.reach_s, fps)
     for ankle, toe in FOOT_POINTS.values():
@@ -185,7 +208,7 @@ def hold_feet(
             if not np.isfinite(track).all():
                 weights[j] = np.zeros(len(out))
                 continue
-            on = point_contacts(track * cm_per_unit, fps, settings.contacts)
+            on = point_contacts(track * cm_per_unit, fps, contacts)
             goals[j], weights[j] = held_targets(track, on, blend_frames, reach)
             weights[j] = weights[j] * weight
         if not (weights[ankle].any() or weights[toe].any()):

@@ -1,11 +1,22 @@
 """Keep Foot Contacts (core/feet.py): planted feet held, the legs solved to them, on real takes."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.contacts import FOOT_POINTS, UP, contact_frames
-from eld_blender.core.feet import HOLDS, held_targets, hold_feet, hold_settings, two_bone_ik
+from eld_blender.core.feet import (
+    HELD_JITTER_CM,
+    HOLDS,
+    RISE_JITTER_MOST_CM,
+    held_targets,
+    hold_feet,
+    hold_settings,
+    planted_limits,
+    two_bone_ik,
+)
 from eld_blender.core.jointset import MODEL_PARENTS
 from eld_blender.core.metrics import contact_slides_cm, floor_depths_cm, rmse_cm
 from eld_blender.core.normalize import bone_lengths
@@ -210,3 +221,45 @@ def test_a_take_the_gate_leaves_alone_keeps_its_feet_though_a_gap_is_filled(cmu_
     plain, share, _ = model.gated_denoise(truth, missing, rest, fps=120.0)
     held, _, _ = model.gated_denoise(truth, missing, rest, fps=120.0, keep_foot_contacts=True)
     assert share == 0.0 and np.array_equal(held, plain)
+
+
+def test_the_planted_floor_rises_with_the_take_s_jitter_above_what_the_holds_were_chosen_at():
+    """Each band's planted speed floor rises by floor_per_jitter cm/s for each cm of the take's
+    estimated jitter above HELD_JITTER_CM; a take with less (spikes, occlusions: about 0.5 cm; 1 cm
+    jitter), unknown jitter, or none asked for, keeps the limits the holds were chosen with; one
+    noisier than RISE_JITTER_MOST_CM gets that one's floor."""
+    for _below, hold in HOLDS:
+        base = hold.contacts.still_floor_cm_s
+        assert hold.floor_per_jitter > 0
+        for calm in (0.5, HELD_JITTER_CM, float("nan")):
+            assert planted_limits(hold, calm) is hold.contacts
+        assert planted_limits(hold, 2.5).still_floor_cm_s == pytest.approx(
+            base + (2.5 - HELD_JITTER_CM) * hold.floor_per_jitter
+        )
+        most = base + (RISE_JITTER_MOST_CM - HELD_JITTER_CM) * hold.floor_per_jitter
+        for noisier in (RISE_JITTER_MOST_CM, 8.0, 30.0):  # no higher than for the noisiest take it was chosen on
+            assert planted_limits(hold, noisier).still_floor_cm_s == pytest.approx(most)
+        assert planted_limits(replace(hold, floor_per_jitter=0.0), 2.5) is hold.contacts
+        assert replace(planted_limits(hold, 2.5), still_floor_cm_s=base) == hold.contacts  # only the floor moves
+
+
+@pytest.mark.parametrize("fps", [30.0, 120.0])
+def test_a_noisy_take_s_planted_feet_are_found_through_its_left_over_noise(cmu_dir, fps):
+    """02_10 at SNR 20 (its estimated jitter about 2 cm): the floor raised by that jitter holds the
+    feet that its cleanup's left-over noise keeps above the fixed floor, so they slide less than with
+    the fixed floor, and the RMSE stays within 1% of the cleanup's without a hold."""
+    model, protocol = load_model("eld"), next(p for p in PROTOCOLS if p.name == "snr20")
+    positions, _ = take_model_positions(cmu_dir / "02_10.bvh.gz")
+    truth = positions_at_rate(positions, fps)
+    rest = bone_lengths(truth[:1])[0]
+    noisy, missing = protocol_corruption(truth, protocol, take_seed("02_10.bvh.gz", protocol))
+    given = addon_missing(noisy, missing, model, rest, fps)
+    plain, share, level = model.gated_denoise(noisy, given, rest, enforce_bone_lengths=True, fps=fps)
+    assert 1.5 < level < 3.0 and share == 1.0
+    hold, cm = hold_settings(fps), 1.0 / model.body_scale(rest)
+    raised = hold_feet(plain, fps, cm, settings=hold, jitter_cm=level)
+    fixed = hold_feet(plain, fps, cm, settings=replace(hold, floor_per_jitter=0.0), jitter_cm=level)
+    assert np.array_equal(raised, model.hold_feet(plain, share, rest, fps, level))  # as the add-on holds them
+    skate = _skates(truth, fps, plain, fixed, raised)
+    assert skate[2] < 0.95 * skate[1] and skate[1] <= skate[0], skate
+    assert rmse_cm(raised, truth) <= 1.01 * rmse_cm(plain, truth)
