@@ -508,7 +508,8 @@ def feet_section(records: list[dict]) -> str:
         "## Keep Foot Contacts: `eld` with the hold (the default) and without it",
         "",
         "Planted feet held (`core/feet.py`, the hold per rate band chosen on the training and validation "
-        "subjects by `python -m model_export.tune_contacts --hold`). Skate and penetration on the clean take's "
+        "subjects by `python -m model_export.tune_contacts --hold`, its planted floor's rise with the take's "
+        "jitter by `--floor`). Skate and penetration on the clean take's "
         f"contact frames, as in the tables above. Targets: skate at most the clean take's + {SKATE_MARGIN_CM:g} "
         f"cm a frame, and at most {SKATE_SHARE:g}x the lowest skate of the tuned classical filters; penetration "
         f"at most {PENETRATION_MARGIN_CM:g} cm deeper than without the hold. RMSE over every joint.",

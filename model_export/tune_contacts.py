@@ -75,9 +75,10 @@ HOLD_RATES = {UPSAMPLE_BELOW_FPS: (24.0, 30.0), float("inf"): (60.0, 120.0)}
 
 def cleaned_takes(
     data_dir: str, motions=MOTIONS, rates=RATES, names=PROTOCOL_NAMES
-) -> list[tuple[str, float, np.ndarray, list[np.ndarray]]]:
+) -> list[tuple[str, float, np.ndarray, list[np.ndarray], list[tuple[float, float]], float]]:
     """(motion type, rate, clean take, [eld's cleanup of each protocol of ``names``, feet not held],
-    [the share of the model's correction each took], cm per unit) for the training and validation
+    [(the share of the model's correction each took, the take's estimated jitter in cm)], cm per
+    unit) for the training and validation
     takes of ``motions`` (None: every motion type) at ``rates``, cleaned as the add-on cleans."""
     denoiser = load_model("eld")
     protocols = {p.name: p for p in PROTOCOLS}
@@ -194,8 +195,9 @@ def tune_hold(takes, grid=lambda below: hold_grid()) -> dict[float, HoldSettings
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data" / "cmu"))
-    parser.add_argument("--hold", action="store_true", help="choose the hold of Keep Foot Contacts instead")
-    parser.add_argument(
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--hold", action="store_true", help="choose the hold of Keep Foot Contacts instead")
+    mode.add_argument(
         "--floor", action="store_true", help="choose only the shipped holds' floor per cm of jitter (FLOOR_PER_JITTER)"
     )
     args = parser.parse_args(argv)

@@ -173,7 +173,7 @@ def planted_limits(settings: HoldSettings, jitter_cm: float = float("nan")) -> C
     """The planted limits of ``settings`` for a take with ``jitter_cm`` of estimated jitter: a noisier
     take's still foot moves faster in the cleanup, so the speed floor rises with the jitter above
     HELD_JITTER_CM (``floor_per_jitter`` cm/s a cm), up to RISE_JITTER_MOST_CM."""
-    above = min(float(jitter_cm), RISE_JITTER_MOST_CM) - HELD_JITTER_CM if np.isfinite(jitter_cm) else 0.0
+    above = min(float(jitter_cm), RISE_JITTER_MOST_CM) - HELD_JITTER_CM if not np.isnan(jitter_cm) else 0.0
     if settings.floor_per_jitter <= 0.0 or above <= 0.0:
         return settings.contacts
     floor = settings.contacts.still_floor_cm_s + settings.floor_per_jitter * above

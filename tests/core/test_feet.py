@@ -237,14 +237,18 @@ def test_the_planted_floor_rises_with_the_take_s_jitter_above_what_the_holds_wer
             base + (2.5 - HELD_JITTER_CM) * hold.floor_per_jitter
         )
         most = base + (RISE_JITTER_MOST_CM - HELD_JITTER_CM) * hold.floor_per_jitter
-        for noisier in (RISE_JITTER_MOST_CM, 8.0, 30.0):  # no higher than for the noisiest take it was chosen on
+        for noisier in (
+            RISE_JITTER_MOST_CM,
+            8.0,
+            float("inf"),
+        ):  # no higher than for the noisiest take it was chosen on
             assert planted_limits(hold, noisier).still_floor_cm_s == pytest.approx(most)
         assert planted_limits(replace(hold, floor_per_jitter=0.0), 2.5) is hold.contacts
         assert replace(planted_limits(hold, 2.5), still_floor_cm_s=base) == hold.contacts  # only the floor moves
 
 
 @pytest.mark.parametrize("fps", [30.0, 120.0])
-def test_a_noisy_take_s_planted_feet_are_found_through_its_left_over_noise(cmu_dir, fps):
+def test_a_noisy_take_s_planted_feet_are_found_through_its_left_over_noise(cmu_dir, cleanups, fps):
     """02_10 at SNR 20 (its estimated jitter about 2 cm): the floor raised by that jitter holds the
     feet that its cleanup's left-over noise keeps above the fixed floor, so they slide less than with
     the fixed floor, and the RMSE stays within 1% of the cleanup's without a hold."""
@@ -259,7 +263,8 @@ def test_a_noisy_take_s_planted_feet_are_found_through_its_left_over_noise(cmu_d
     hold, cm = hold_settings(fps), 1.0 / model.body_scale(rest)
     raised = hold_feet(plain, fps, cm, settings=hold, jitter_cm=level)
     fixed = hold_feet(plain, fps, cm, settings=replace(hold, floor_per_jitter=0.0), jitter_cm=level)
-    assert np.array_equal(raised, model.hold_feet(plain, share, rest, fps, level))  # as the add-on holds them
+    assert np.array_equal(raised, model.hold_feet(plain, share, rest, fps, level))
+    assert np.array_equal(raised, cleanups["02_10.bvh.gz", fps, "snr20"][1])  # as the add-on's cleanup holds them
     skate = _skates(truth, fps, plain, fixed, raised)
     assert skate[2] < 0.95 * skate[1] and skate[1] <= skate[0], skate
     assert rmse_cm(raised, truth) <= 1.01 * rmse_cm(plain, truth)
