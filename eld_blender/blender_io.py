@@ -59,7 +59,7 @@ _INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
 #: Rotations, translations and channel values of a take are kept in float32 (keys are float32 in
 #: Blender anyway): half the memory of a long take; the maths runs in float64.
 ROTATION_DTYPE = np.float32
-_HAND_PLACED = (0, 3)  # handle types FREE and ALIGNED (AUTO 1, VECTOR 2, AUTO_CLAMPED 4 are placed by update())
+_HAND_PLACED = (0, 3)  # handle types FREE and ALIGNED (AUTO 1, VECTOR 2, AUTO_CLAMPED 4: Blender places them)
 _HANDLE_ALIGNED = 3
 _ROTATION_PROPERTY = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 #: A curve is dense (mocap) when this share of its keys are one frame after the previous key: then
@@ -610,8 +610,10 @@ def _read_fast(obj, rig: Rig, channels, frames, threads: int = 1, between: dict 
         mode = rig.rotation_modes[k]
         for prop in ("location", rotation_property(mode)):
             static = _static_value(pbone, prop)
-            values = np.broadcast_to(static, (n_frames, len(static))).copy()
+            values = np.empty((n_frames, len(static)))
             channel = channels.get((name, prop))
+            unkeyed = [i for i in range(len(static)) if channel is None or i not in channel.keys]
+            values[:, unkeyed] = static[unkeyed]  # the pose's own value where no curve keys it
             if channel is not None:
                 for index, keys in channel.keys.items():
                     curve = between.get((name, prop, index))
@@ -726,7 +728,7 @@ class _CurveWrite:
     curve: object | None  # None: a new curve
     co: npt.NDArray[np.float32]  # (keys, 2)
     interpolation: npt.NDArray[np.int32] | None  # (keys,) enum values, None keeps what is there
-    handles: tuple[npt.NDArray, npt.NDArray] | None  # left and right (keys, 2), None lets update() place them
+    handles: tuple[npt.NDArray, npt.NDArray] | None  # left and right (keys, 2), None lets Blender place them
     rebuild: bool  # the key count changes: clear and add
     handle_types: npt.NDArray[np.int32] | None = None  # (2, keys) left and right types to restore after a rebuild
 
@@ -778,9 +780,14 @@ def _plan_curve(fc, data_path, index, group, frames, values, dense, keys=None, k
     if keep is not None:  # the range's keys replaced by the kept frames; keys outside it stay as they were
         return _plan_reduced(fc, data_path, index, group, frames, values, keys, kinds.reshape(2, n), inside, keep)
     new_y = keys[:, 1].copy()
-    new_y[inside] = np.interp(keys[inside, 0], frames, values)
+    times = keys[inside, 0]
+    if len(times) == len(frames) and np.array_equal(times, frames):  # a key on every frame (interp: the same numbers)
+        new_y[inside] = values
+    else:
+        new_y[inside] = np.interp(times, frames, values)
     handles = None
-    if np.isin(kinds, _HAND_PLACED).any():  # free or aligned handles move with their key; update() places the rest
+    # free or aligned handles move with their key; Blender places the rest
+    if ((kinds == _HAND_PLACED[0]) | (kinds == _HAND_PLACED[1])).any():
         left, right = curve_handles(fc)
         delta = (new_y - keys[:, 1]).astype(np.float32)
         left[:, 1] += delta
@@ -894,7 +901,11 @@ def apply_write(obj: bpy.types.Object, plans: list[_CurveWrite]) -> None:
         if plan.handles is not None:
             points.foreach_set("handle_left", plan.handles[0].astype(np.float32).reshape(-1))
             points.foreach_set("handle_right", plan.handles[1].astype(np.float32).reshape(-1))
-        fc.update()
+        times = plan.co[:, 0]
+        if np.all(times[1:] > times[:-1]):  # sorted, one key a frame: all update() would do, cheaper
+            points.handles_recalc()
+        else:
+            fc.update()  # sorts and merges keys on one frame too
 
 
 class WriteError(RuntimeError):

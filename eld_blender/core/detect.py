@@ -15,7 +15,7 @@ import numpy.typing as npt
 
 from .jointset import MODEL_JOINTS, MODEL_PARENTS
 from .normalize import bone_lengths
-from .rotations import lengths
+from .rotations import lengths, squared_lengths
 
 #: A joint's second difference this many robust standard deviations (1.4826 x the median absolute
 #: deviation, per joint over the take) above its median can be a spike.
@@ -112,7 +112,7 @@ def jitter_cm(joint_positions: npt.NDArray, cm_per_unit: float = 1.0) -> npt.NDA
 def _squared_differences(joint_positions: npt.NDArray) -> npt.NDArray[np.float64]:
     """(frames - k, joints) the squared JITTER_DIFFERENCE_ORDER-th differences, NaN next to missing frames."""
     differences = np.diff(np.asarray(joint_positions, dtype=np.float64), n=JITTER_DIFFERENCE_ORDER, axis=0)
-    return np.sum(differences**2, axis=-1)
+    return squared_lengths(differences)
 
 
 def _sigma_cm(median_squared: npt.NDArray, cm_per_unit: float) -> npt.NDArray[np.float64]:

@@ -77,13 +77,12 @@ def matrix_to_euler(matrices: FloatArray, order: str, reference: FloatArray | No
     cos_b = np.hypot(m[..., k, j], m[..., k, k])  # accurate near lock, where sqrt(1 - sin^2) is not
     b = np.arctan2(sin_b, cos_b)
     regular = cos_b > 1e-7  # closer to lock the first and last angle are ill-conditioned: treat as locked
-    a = np.where(regular, np.arctan2(parity * m[..., k, j], m[..., k, k]), 0.0)
-    c = np.where(
-        regular,
-        np.arctan2(parity * m[..., j, i], m[..., i, i]),
-        # gimbal lock: put the whole remaining rotation into the last angle
-        np.arctan2(-parity * m[..., i, j], m[..., j, j]),
-    )
+    a = np.arctan2(parity * m[..., k, j], m[..., k, k])
+    c = np.arctan2(parity * m[..., j, i], m[..., i, i])
+    if not np.all(regular):  # gimbal lock: put the whole remaining rotation into the last angle
+        lock = ~regular
+        a[lock] = 0.0
+        c[lock] = np.arctan2(-parity * m[..., i, j][lock], m[..., j, j][lock])
     first = np.empty(m.shape[:-2] + (3,))
     first[..., i], first[..., j], first[..., k] = a, b, c
     if reference is None:
@@ -104,8 +103,7 @@ def matrix_to_euler(matrices: FloatArray, order: str, reference: FloatArray | No
     for sol in (first, second):
         sol = sol + 2.0 * np.pi * np.round((reference - sol) / (2.0 * np.pi))
         candidates.append(sol)
-    dist0 = np.sum((candidates[0] - reference) ** 2, axis=-1, keepdims=True)
-    dist1 = np.sum((candidates[1] - reference) ** 2, axis=-1, keepdims=True)
+    dist0, dist1 = (squared_lengths(sol - reference)[..., None] for sol in candidates)
     return np.where(dist1 < dist0, candidates[1], candidates[0])
 
 
@@ -187,9 +185,21 @@ def lengths(vectors: FloatArray) -> FloatArray:
     faster on stacks of 3-vectors."""
     vectors = np.asarray(vectors, dtype=np.float64)
     if vectors.shape[-1] == 3:  # component by component: 5x faster than einsum over "..." on large stacks
-        x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
-        return np.sqrt(x * x + y * y + z * z)
+        return np.sqrt(squared_lengths(vectors))
     return np.sqrt(np.einsum("...k,...k->...", vectors, vectors))
+
+
+def squared_lengths(vectors: FloatArray) -> FloatArray:
+    """(..., 3) -> (...) squared lengths, component by component (numpy's sum over 3 is 2-5x slower)."""
+    x, y, z = vectors[..., 0], vectors[..., 1], vectors[..., 2]
+    return x * x + y * y + z * z
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``np.cross`` of (..., 3) stacks, component by component (the same numbers, 2x faster)."""
+    ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
+    bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
 
 
 def times_fixed(batch: FloatArray, matrix: FloatArray) -> FloatArray:
@@ -230,8 +240,8 @@ def rotation_between(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatA
     valid = (na[..., 0] > 1e-12) & (nb[..., 0] > 1e-12)
     a = a / np.where(na > 1e-12, na, 1.0)
     b = b / np.where(nb > 1e-12, nb, 1.0)
-    cross = np.cross(a, b)
-    dot = np.sum(a * b, axis=-1)
+    cross = _cross(a, b)
+    dot = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
     # quaternion (1 + dot, cross) normalised is the half-way rotation
     w = 1.0 + dot
     opposite = w < 1e-10

@@ -138,7 +138,11 @@ def forward_kinematics(
     # products below read and write contiguous blocks. The results are returned as (frames,
     # joints, ...) views of them, whose per-joint slices stay contiguous for the solver.
     local_rot = np.empty((n_joints, n_frames, 3, 3))
-    local_rot[...] = np.swapaxes(rotations, 0, 1)
+    if joints is None:
+        local_rot[...] = np.swapaxes(rotations, 0, 1)
+    else:
+        for j in np.flatnonzero(joints):  # loops over joints: only those placed (a rig's fingers are not)
+            local_rot[j] = rotations[:, j]
     positions = np.empty((n_joints, n_frames, 3))
     world_rot = np.empty((n_joints, n_frames, 3, 3))
     top_rot = np.eye(3) if root_matrix is None else np.asarray(root_matrix)[:3, :3]

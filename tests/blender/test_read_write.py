@@ -181,6 +181,8 @@ def test_a_plain_bvh_import_is_cleaned_on_the_fast_paths_where_this_blender_keep
         assert {(fc.data_path, fc.array_index) for fc in action.fcurves} == paths
     if bpy.app.version >= (5, 0, 0):
         assert not hasattr(action, "fcurves")  # removed in 5.0: nothing may lean on it
+    for fc in curves:
+        fc.update()  # the BVH importer leaves every handle at (0, 0): placed here, as any edit in Blender would
     before = keys_snapshot(obj)
     assert bpy.ops.anim.eld_denoise("EXEC_DEFAULT", keep_original=False) == {"FINISHED"}
     summary = json.loads(obj.eld_last_summary)
@@ -189,6 +191,9 @@ def test_a_plain_bvh_import_is_cleaned_on_the_fast_paths_where_this_blender_keep
     assert after.keys() == before.keys()  # written back into the same curves, one key per frame kept
     assert all(len(after[k][0]) == len(before[k][0]) for k in before)
     assert not same_keys(before, after)
+    for fc in addon("blender_io").action_fcurves(obj):
+        fc.update()  # Blender's own sort and handle placement: the written handles are already where it puts them
+    assert same_keys(after, keys_snapshot(obj))
 
 
 def test_keys_between_frames_are_read_fast_as_blender_plays_them_and_easing_steps_the_scene(blender, cmu_dir, tmp_path):

@@ -5,13 +5,16 @@ import pytest
 
 from eld_blender.core.rotations import (
     EULER_ORDERS,
+    _cross,
     axis_rotation,
     euler_to_matrix,
+    lengths,
     matmul3,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_to_matrix,
     rotation_between,
+    squared_lengths,
 )
 
 RNG = np.random.default_rng(7)
@@ -97,3 +100,13 @@ def test_matmul3_is_the_stacked_product_for_every_shape_the_solver_uses():
     np.testing.assert_allclose(out, a @ b.astype(np.float64).astype(np.float32), rtol=0, atol=1e-6)
     with pytest.raises(ValueError, match="cannot multiply"):
         matmul3(points, b)
+
+
+def test_the_component_wise_vector_helpers_give_numpys_numbers():
+    """The 3-vector helpers the hot paths use are numpy's own results, bit for bit where the sums
+    run in numpy's order (cross products, squared lengths), and to rounding for the square root."""
+    a, b = RNG.normal(size=(2, 40, 7, 3)) * 30.0
+    assert np.array_equal(_cross(a, b), np.cross(a, b))
+    assert np.array_equal(squared_lengths(a), np.sum(a**2, axis=-1))
+    np.testing.assert_allclose(lengths(a), np.linalg.norm(a, axis=-1), rtol=1e-15, atol=0)
+    assert _cross(a[0, 0], b[0, 0]).shape == (3,) and squared_lengths(a[0, 0]).shape == ()
