@@ -61,6 +61,8 @@ _INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
 ROTATION_DTYPE = np.float32
 _HAND_PLACED = (0, 3)  # handle types FREE and ALIGNED (AUTO 1, VECTOR 2, AUTO_CLAMPED 4: Blender places them)
 _HANDLE_ALIGNED = 3
+#: Keys closer than this (frames) may be merged by ``FCurve.update()`` (it merges them under 0.01)
+_MERGED_KEYS_FRAMES = 0.02
 _ROTATION_PROPERTY = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 #: A curve is dense (mocap) when this share of its keys are one frame after the previous key: then
 #: the frames it skips are gaps (lost markers) to fill and key. Curves simplified by an exporter or
@@ -902,10 +904,10 @@ def apply_write(obj: bpy.types.Object, plans: list[_CurveWrite]) -> None:
             points.foreach_set("handle_left", plan.handles[0].astype(np.float32).reshape(-1))
             points.foreach_set("handle_right", plan.handles[1].astype(np.float32).reshape(-1))
         times = plan.co[:, 0]
-        if np.all(times[1:] > times[:-1]):  # sorted, one key a frame: all update() would do, cheaper
-            points.handles_recalc()
+        if not plan.rebuild and plan.handles is None and np.all(times[1:] - times[:-1] > _MERGED_KEYS_FRAMES):
+            points.handles_recalc()  # Blender-placed handles, keys in order and apart: all update() would do
         else:
-            fc.update()  # sorts and merges keys on one frame too
+            fc.update()  # also sorts, merges keys closer than 0.01 frame and uncrosses hand-placed handles
 
 
 class WriteError(RuntimeError):

@@ -77,8 +77,9 @@ def matrix_to_euler(matrices: FloatArray, order: str, reference: FloatArray | No
     cos_b = np.hypot(m[..., k, j], m[..., k, k])  # accurate near lock, where sqrt(1 - sin^2) is not
     b = np.arctan2(sin_b, cos_b)
     regular = cos_b > 1e-7  # closer to lock the first and last angle are ill-conditioned: treat as locked
-    a = np.arctan2(parity * m[..., k, j], m[..., k, k])
-    c = np.arctan2(parity * m[..., j, i], m[..., i, i])
+    a, c = np.empty(b.shape), np.empty(b.shape)  # arrays even for one matrix (arctan2 gives a scalar there)
+    np.arctan2(parity * m[..., k, j], m[..., k, k], out=a)
+    np.arctan2(parity * m[..., j, i], m[..., i, i], out=c)
     if not np.all(regular):  # gimbal lock: put the whole remaining rotation into the last angle
         lock = ~regular
         a[lock] = 0.0

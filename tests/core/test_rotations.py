@@ -110,3 +110,19 @@ def test_the_component_wise_vector_helpers_give_numpys_numbers():
     assert np.array_equal(squared_lengths(a), np.sum(a**2, axis=-1))
     np.testing.assert_allclose(lengths(a), np.linalg.norm(a, axis=-1), rtol=1e-15, atol=0)
     assert _cross(a[0, 0], b[0, 0]).shape == (3,) and squared_lengths(a[0, 0]).shape == ()
+
+
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_one_matrix_converts_as_a_stack_of_them_does_locked_or_not(order):
+    """A single (3, 3) matrix (a 0-d stack) gives the stack's answer, at gimbal lock too."""
+    j = "XYZ".index(order[1])
+    angles = RNG.uniform(-1.0, 1.0, size=(2, 3))
+    angles[1, j] = np.pi / 2  # the second one locked
+    matrices = euler_to_matrix(angles, order)
+    for k in range(2):
+        for reference in (None, angles[k]):
+            one = matrix_to_euler(matrices[k], order, reference)
+            stacked = matrix_to_euler(matrices[k : k + 1], order, None if reference is None else reference[None])
+            assert one.shape == (3,)
+            np.testing.assert_array_equal(one, stacked[0])
+            np.testing.assert_allclose(euler_to_matrix(one, order), matrices[k], atol=1e-9)
