@@ -5,7 +5,8 @@ jitter), baked onto a Mixamo-named rig (``mixamorig:`` names, cm bones under an 
 metres and turned +90 degrees about X, as FBX import leaves it, quaternions) and written with
 Blender's own FBX exporter. The batch's worker function (``process_file``, in this process, after a
 warm-up file) imports, cleans and writes it; the overhead is the file's time less the cleanup's own
-(``denoise_armature``: read, model, solve, write of the keys). In the same run, as the baseline,
+(``denoise_armature``: read, model, solve, write of the keys), and the FBX is written as the batch
+writes it (``fbx_io``: Blender's exporter, the curves from numpy). In the same run, as the baseline,
 Blender's own FBX import and export of the same file, with the exporter options the batch uses.
 Each is timed by its fastest of ``--repeat`` runs. The last line is one JSON object.
 
@@ -74,16 +75,19 @@ def main(argv=None) -> int:
         if record["status"] != "ok":
             raise SystemExit(f"the batch failed: {record['error']}")
         cleanup = sum(r["seconds"] for r in record["per_armature"])
-        runs.append((record["seconds"] - cleanup, record["seconds"], cleanup, record["frames"]))
+        runs.append(
+            (record["seconds"] - cleanup, record["seconds"], cleanup, record["frames"], record["fbx_written_by"])
+        )
         round_trips.append(round_trip_seconds(source, work / f"round-trip-{k}.fbx"))
-    overhead, total, cleanup, frames = min(runs)
+    overhead, total, cleanup, frames, written_by = min(runs)
     round_trip = min(round_trips)
     print(f"{frames} frames at {FPS:g} fps, Mixamo rig: file {total:.2f} s = cleanup {cleanup:.2f} s + overhead "
-          f"{overhead:.2f} s (FBX import, export, scene reset)")  # fmt: skip
+          f"{overhead:.2f} s (FBX import, export, scene reset); written by {written_by}")  # fmt: skip
     print(f"baseline, Blender's FBX import + export alone: {round_trip:.2f} s; overhead / baseline "
           f"{overhead / round_trip:.2f}x; target: overhead under 1 s")  # fmt: skip
     print(json.dumps(dict(frames=frames, fps=FPS, file_s=total, cleanup_s=cleanup, overhead_s=overhead,
-                          round_trip_s=round_trip, overhead_vs_round_trip=overhead / round_trip)))  # fmt: skip
+                          round_trip_s=round_trip, overhead_vs_round_trip=overhead / round_trip,
+                          written_by=written_by)))  # fmt: skip
     return 0
 
 

@@ -13,7 +13,8 @@ every file succeeded (or was skipped), 1 when any failed, 2 for bad usage.
   layout, units and Y-up axes are kept, which Blender's BVH exporter does not), cleaned by the
   operator's own steps (``steps.clean``) with the rig seen Z up as Blender's importer shows it.
 * .fbx: Blender's FBX importer, the operator's own ``denoise.denoise_armature`` on every
-  animated armature, Blender's FBX exporter.
+  animated armature, Blender's FBX exporter with the animation curves from numpy (``fbx_io``;
+  the report's ``fbx_written_by`` says where Blender's own frame-by-frame bake wrote them instead).
 * .blend: opened, every animated armature cleaned by ``denoise.denoise_armature`` (the original action
   kept with a fake user, as the operator does), saved as a copy.
 
@@ -395,7 +396,7 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
     """An .fbx or .blend file: every animated armature through the operator's ``denoise_armature``."""
     import bpy
 
-    from . import blender_io
+    from . import blender_io, fbx_io
     from .denoise import analyse_armature, denoise_armature
 
     suffix = path.suffix.lower()
@@ -418,13 +419,19 @@ def process_blender(path: Path, target: Path, options: Options) -> dict:
             denoise = replace(options.denoise, keep_original=suffix == ".blend")
             records.append(denoise_armature(obj, denoise, results=results))
             if denoise.reduce_keys and suffix == ".fbx":
-                records[-1]["reduce_keys"] = "reduced in Blender; the FBX exporter bakes every frame again"
+                records[-1]["reduce_keys"] = "reduced in Blender; the FBX file keys every frame again"
     if not options.dry_run:
         with _written_atomically(target) as partial:
-            (blender_io.save_blend_copy if suffix == ".blend" else blender_io.export_fbx)(partial)
+            if suffix == ".blend":
+                blender_io.save_blend_copy(partial)
+            else:
+                written = fbx_io.export_fbx(partial)
         if options.plots:  # the first armature's
             _plot(target, results[0].original_positions, results[0].cleaned_positions, records[0]["fps"])
-    return _merge(records, [o.name for o in armatures])
+    merged = _merge(records, [o.name for o in armatures])
+    if not options.dry_run and suffix == ".fbx":
+        merged["fbx_written_by"] = written
+    return merged
 
 
 COUNTS = ("frames", "gaps_filled", "spikes_filled", "gaps_found", "spikes_found", "fault_frames_repaired")

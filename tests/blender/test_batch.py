@@ -106,6 +106,8 @@ def _check_report(report, out):
         for key in ("armatures", "fps", "gaps_filled", "spikes_filled", "max_correction_cm",
                     "bone_length_error_before_cm", "bone_length_error_after_cm"):  # fmt: skip
             assert key in record, key
+        if name.endswith(".fbx"):  # the CMU rig's 43 Euler bones too: the curves from numpy, not Blender's bake
+            assert record["fbx_written_by"] == "numpy curves", record["fbx_written_by"]
     for name, message in BAD.items():
         record = by_path[name]
         assert record["status"] == "failed" and message in record["error"], record

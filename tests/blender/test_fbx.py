@@ -63,6 +63,7 @@ def test_a_mixamo_fbx_take_is_cleaned_by_the_batch_and_keeps_its_names_scale_and
     record = json.loads((tmp_path / "r.json").read_text())["files"][0]
     assert record["status"] == "ok" and record["fps"] == FPS and record["joints_mapped"] == 22
     assert record["read_path"] == "fast" and record["gaps_filled"] == 0  # the exporter's thinned keys are no gaps
+    assert record["fbx_written_by"] == "numpy curves"  # not Blender's frame-by-frame bake
     before, after = _read_back(source), _read_back(out / "mixamo_take.fbx")
     assert after["names"] == before["names"] and after["names"][0] == "mixamorig:Hips"
     assert after["parents"] == before["parents"] and after["joint_map"] == "mixamo"
@@ -75,3 +76,59 @@ def test_a_mixamo_fbx_take_is_cleaned_by_the_batch_and_keeps_its_names_scale_and
     noisy, cleaned = rmse_cm(before["joints"], reference) * to_cm, rmse_cm(after["joints"], reference) * to_cm
     print(f"Mixamo FBX at 30 fps, {len(reference)} frames: 1 degree jitter {noisy:.2f} cm -> {cleaned:.2f} cm")
     assert cleaned < 0.8 * noisy
+
+
+def _mixamo_scene(cmu_dir, frames: int = 240):
+    style = STYLES["mixamo"]
+    clean = motion_at_rate(read_bvh(cmu_dir / "14_12.bvh.gz").frames(CMU_LEAD_IN_FRAMES), FPS).frames(0, frames)
+    addon("blender_io").open_empty()
+    bpy.context.scene.render.fps, bpy.context.scene.render.fps_base = int(FPS), 1.0
+    obj = build_rig(style, clean, "Armature")
+    bake(obj, world_from_bvh_cm(motion_model_positions(clean), style), jitter_deg=1.0, seed=5)
+    return obj
+
+
+def test_the_numpy_curves_write_the_take_blender_bakes(blender, cmu_dir, tmp_path):
+    """The same scene written by the numpy curves and by Blender's own bake reads back as the same
+    take: every joint on every frame, the rig, the object and the curves."""
+    _mixamo_scene(cmu_dir)
+    fbx_io, io = addon("fbx_io"), addon("blender_io")
+    source = tmp_path / "source.fbx"
+    bpy.ops.export_scene.fbx(filepath=str(source), add_leaf_bones=False)
+    io.open_empty()
+    io.import_fbx(source)  # as the batch has it: the take imported from a file
+    (obj,) = [o for o in bpy.context.scene.objects if o.type == "ARMATURE"]
+    first, last = io.action_frames(obj)
+    scene_joints = io.evaluated_model_joints(
+        obj, np.arange(first, last + 1), addon("denoise").joint_map_for(obj, "AUTO")
+    )
+    assert fbx_io.export_fbx(tmp_path / "numpy.fbx") == "numpy curves"
+    io.export_fbx(tmp_path / "baked.fbx")
+    assert obj.animation_data.action.use_frame_range is False  # the two-frame export's range undone
+    ours, blenders = _read_back(tmp_path / "numpy.fbx"), _read_back(tmp_path / "baked.fbx")
+    for key in ("names", "parents", "fps", "frames", "joint_map", "modes", "curves"):
+        assert ours[key] == blenders[key], key
+    np.testing.assert_allclose(ours["object"], blenders["object"], atol=1e-9)
+    np.testing.assert_allclose(ours["rest"], blenders["rest"], rtol=1e-6, atol=1e-6)
+    size = np.abs(scene_joints).max()
+    ours_off, blenders_off = (np.abs(r["joints"] - scene_joints).max() / size for r in (ours, blenders))
+    print(f"largest joint offset from the scene, of its size: numpy curves {ours_off:.2e}, "
+          f"Blender's bake {blenders_off:.2e}")  # fmt: skip
+    assert ours_off < 1e-5  # float32 in the file
+    assert ours_off <= blenders_off  # Blender's bake thins the keys it writes
+
+
+def test_a_scene_the_numpy_curves_do_not_cover_is_baked_by_blender(blender, cmu_dir, tmp_path, monkeypatch):
+    obj = _mixamo_scene(cmu_dir, frames=60)
+    fbx_io = addon("fbx_io")
+    with monkeypatch.context() as patch:  # curves that miss Blender's two baked frames are not written
+        curves = fbx_io.bone_curves
+        patch.setattr(fbx_io, "bone_curves", lambda *a: (curves(*a)[0], curves(*a)[1] + 0.5))
+        how = fbx_io.export_fbx(tmp_path / "off.fbx")
+        assert how.startswith("Blender's bake (") and "Lcl Rotation differs from Blender's by 0.5" in how, how
+    spare = obj.animation_data.action.copy()  # a second take: Blender's exporter writes every action
+    how = fbx_io.export_fbx(tmp_path / "two.fbx")
+    assert how == "Blender's bake (not one armature with one action)"
+    bpy.data.actions.remove(spare)
+    assert (tmp_path / "two.fbx").stat().st_size > 0 and fbx_io.export_fbx(tmp_path / "one.fbx") == "numpy curves"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith("eld_two_frames_")]  # its temporary file removed
