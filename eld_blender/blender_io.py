@@ -1149,6 +1149,39 @@ def export_fbx(path) -> None:
     bpy.ops.export_scene.fbx(filepath=str(path), bake_anim=True, add_leaf_bones=False)
 
 
+def export_fbx_first_frames(path, obj: bpy.types.Object, first: int) -> None:
+    """:func:`export_fbx` with every key kept, of the frames ``first`` and ``first + 1`` of ``obj``'s
+    action alone (its frame range set for the export and put back)."""
+    action = obj.animation_data.action
+    kept = (action.use_frame_range, action.frame_start, action.frame_end)
+    try:
+        action.use_frame_range = True
+        action.frame_start, action.frame_end = first, first + 1
+        result = bpy.ops.export_scene.fbx(
+            filepath=str(path), bake_anim=True, add_leaf_bones=False, bake_anim_simplify_factor=0.0
+        )
+    finally:
+        action.use_frame_range = kept[0]
+        action.frame_start, action.frame_end = kept[1], kept[2]
+    if result != {"FINISHED"}:
+        raise WriteError(f"Blender's FBX exporter did not finish ({result})")
+
+
+def only_animated_armature() -> tuple[bpy.types.Object, int, int]:
+    """The scene's one animated object, an armature, and the frames its action bakes to FBX (first,
+    count: a frame apart from the range's start, as the exporter steps); ReadError where the scene
+    has more than one action or animated object, or the range starts between frames."""
+    armatures = animated_armatures()
+    animated = [o for o in bpy.context.scene.objects if o.animation_data is not None and o.animation_data.action]
+    if len(armatures) != 1 or len(animated) != 1 or len(bpy.data.actions) != 1:
+        raise ReadError("not one armature with one action")
+    start, end = armatures[0].animation_data.action.frame_range
+    first, count = round(start), len(np.arange(start, np.nextafter(end, np.inf)))
+    if abs(start - first) > 1e-3 or count < 2:
+        raise ReadError(f"the action's range {start:.4f}-{end:.4f} does not start on a frame")
+    return armatures[0], first, count
+
+
 def animated_armatures() -> list[bpy.types.Object]:
     """The scene's animated armatures, one per action: an action shared by several is cleaned once."""
     seen, out = set(), []

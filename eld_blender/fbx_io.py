@@ -14,7 +14,6 @@ from __future__ import annotations
 import os
 import tempfile
 
-import bpy
 import numpy as np
 
 from . import blender_io
@@ -41,9 +40,9 @@ def export_fbx(path) -> str:
     handle, baked = tempfile.mkstemp(suffix=".fbx", prefix="eld_two_frames_", dir=os.path.dirname(str(path)) or None)
     os.close(handle)
     try:
-        _export_two_frames(armature, take, baked)
+        blender_io.export_fbx_first_frames(baked, armature, int(take.frames[0]))
         try:
-            _write_with_curves(baked, path, armature, take)
+            _write_with_curves(baked, path, take)
         except _NotCoveredError as exc:
             blender_io.export_fbx(path)
             return f"Blender's bake ({exc})"
@@ -53,19 +52,9 @@ def export_fbx(path) -> str:
 
 
 def _the_take():
-    armatures = blender_io.animated_armatures()
-    animated = [o for o in bpy.context.scene.objects if o.animation_data is not None and o.animation_data.action]
-    if len(armatures) != 1 or len(animated) != 1 or len(bpy.data.actions) != 1:
-        raise _NotCoveredError("not one armature with one action")
-    obj = armatures[0]
-    action = obj.animation_data.action
-    start, end = action.frame_range
-    first = round(start)
-    frames = len(np.arange(start, np.nextafter(end, np.inf)))  # as the exporter bakes them, a frame apart
-    if abs(start - first) > 1e-3 or frames < 2:
-        raise _NotCoveredError(f"the action's range {start:.4f}-{end:.4f} does not start on a frame")
     try:
-        take = blender_io.read_take(obj, first, first + frames - 1)
+        obj, first, count = blender_io.only_animated_armature()
+        take = blender_io.read_take(obj, first, first + count - 1)
     except blender_io.ReadError as exc:
         raise _NotCoveredError(str(exc)) from None
     if take.path != "fast" or take.frame_step != 1.0:
@@ -73,28 +62,11 @@ def _the_take():
     return obj, take
 
 
-def _export_two_frames(obj, take, path: str) -> None:
-    """Blender's own export, every key kept, of the take's first two frames."""
-    action = obj.animation_data.action
-    kept = (action.use_frame_range, action.frame_start, action.frame_end)
-    try:
-        action.use_frame_range = True
-        action.frame_start, action.frame_end = take.frames[0], take.frames[0] + 1
-        result = bpy.ops.export_scene.fbx(
-            filepath=path, bake_anim=True, add_leaf_bones=False, bake_anim_simplify_factor=0.0
-        )
-    finally:
-        action.use_frame_range = kept[0]
-        action.frame_start, action.frame_end = kept[1], kept[2]
-    if result != {"FINISHED"}:
-        raise blender_io.WriteError(f"Blender's FBX exporter did not finish ({result})")
-
-
 def _child(elem, name: bytes):
     return next((c for c in elem[3] if c[0] == name), None)
 
 
-def _write_with_curves(source: str, target, obj, take) -> None:
+def _write_with_curves(source: str, target, take) -> None:
     from io_scene_fbx import encode_bin, parse_fbx  # Blender's own, beside its exporter
 
     root, version = parse_fbx.parse(source, use_namedtuple=False)
@@ -111,9 +83,9 @@ def _write_with_curves(source: str, target, obj, take) -> None:
     locations, angles = bone_curves(take.rig.skeleton, take.rotations, take.translations)
     bone = {name: k for k, name in enumerate(take.rig.bone_names)}
     size = max(float(np.abs(locations).max()), 1e-9)
-    scene = bpy.context.scene
+    fps = blender_io.scene_fps()
     n = len(take.frames)
-    times = key_times(n, scene.render.fps / scene.render.fps_base)
+    times = key_times(n, fps)
     ends = times[[0, -1]]
     for link in connections[3]:
         curve = by_id.get(link[1][1])
@@ -139,7 +111,6 @@ def _write_with_curves(source: str, target, obj, take) -> None:
     for prop in _child(stacks[0], b"Properties70")[3]:
         if prop[1][0] in (b"LocalStop", b"ReferenceStop"):
             prop[1][4] = int(times[-1])
-    fps = scene.render.fps / scene.render.fps_base
     for entry in _child(root, b"Takes")[3]:
         for time in entry[3] if entry[0] == b"Take" else ():
             if time[0] in (b"LocalTime", b"ReferenceTime"):
