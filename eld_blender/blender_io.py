@@ -1167,19 +1167,22 @@ def export_fbx_first_frames(path, obj: bpy.types.Object, first: int) -> None:
         raise WriteError(f"Blender's FBX exporter did not finish ({result})")
 
 
-def only_animated_armature() -> tuple[bpy.types.Object, int, int]:
+def only_animated_armature() -> tuple[bpy.types.Object, int, int, float]:
     """The scene's one animated object, an armature, and the frames its action bakes to FBX (first,
-    count: a frame apart from the range's start, as the exporter steps); ReadError where the scene
-    has more than one action or animated object, or the range starts between frames."""
+    count: a frame apart from the range's start, as the exporter steps; and the range's length);
+    ReadError where the scene has more than one action or animated object, the armature object is
+    constrained, or the range starts between frames."""
     armatures = animated_armatures()
     animated = [o for o in bpy.context.scene.objects if o.animation_data is not None and o.animation_data.action]
     if len(armatures) != 1 or len(animated) != 1 or len(bpy.data.actions) != 1:
         raise ReadError("not one armature with one action")
+    if len(armatures[0].constraints):
+        raise ReadError("the armature object has constraints")
     start, end = armatures[0].animation_data.action.frame_range
     first, count = round(start), len(np.arange(start, np.nextafter(end, np.inf)))
     if abs(start - first) > 1e-3 or count < 2:
         raise ReadError(f"the action's range {start:.4f}-{end:.4f} does not start on a frame")
-    return armatures[0], first, count
+    return armatures[0], first, count, float(end - start)
 
 
 def animated_armatures() -> list[bpy.types.Object]:

@@ -33,19 +33,20 @@ def export_fbx(path) -> str:
     """Write the scene's animated armature to ``path`` as FBX; returns how: "numpy curves", or
     "Blender's bake (why)" where the numpy curves do not cover the scene."""
     try:
-        armature, take = _the_take()
+        armature, take, length = _the_take()
     except _NotCoveredError as exc:
         blender_io.export_fbx(path)
         return f"Blender's bake ({exc})"
-    handle, baked = tempfile.mkstemp(suffix=".fbx", prefix="eld_two_frames_", dir=os.path.dirname(str(path)) or None)
+    handle, baked = tempfile.mkstemp(suffix=".fbx", prefix="eld_two_frames_")
     os.close(handle)
     try:
         blender_io.export_fbx_first_frames(baked, armature, int(take.frames[0]))
         try:
-            _write_with_curves(baked, path, take)
-        except _NotCoveredError as exc:
+            _write_with_curves(baked, path, take, length)
+        except Exception as exc:  # noqa: BLE001 - a file this path cannot write is still written, by Blender
             blender_io.export_fbx(path)
-            return f"Blender's bake ({exc})"
+            reason = str(exc) if isinstance(exc, _NotCoveredError) else f"the numpy curves failed: {exc!r}"
+            return f"Blender's bake ({reason})"
     finally:
         os.remove(baked)
     return "numpy curves"
@@ -53,20 +54,20 @@ def export_fbx(path) -> str:
 
 def _the_take():
     try:
-        obj, first, count = blender_io.only_animated_armature()
+        obj, first, count, length = blender_io.only_animated_armature()
         take = blender_io.read_take(obj, first, first + count - 1)
     except blender_io.ReadError as exc:
         raise _NotCoveredError(str(exc)) from None
     if take.path != "fast" or take.frame_step != 1.0:
         raise _NotCoveredError("the take is read frame by frame: " + "; ".join(r.text for r in take.reasons))
-    return obj, take
+    return obj, take, length
 
 
 def _child(elem, name: bytes):
     return next((c for c in elem[3] if c[0] == name), None)
 
 
-def _write_with_curves(source: str, target, take) -> None:
+def _write_with_curves(source: str, target, take, length: float) -> None:
     from io_scene_fbx import encode_bin, parse_fbx  # Blender's own, beside its exporter
 
     root, version = parse_fbx.parse(source, use_namedtuple=False)
@@ -75,11 +76,15 @@ def _write_with_curves(source: str, target, take) -> None:
     stacks = [e for e in objects[3] if e[0] == b"AnimationStack"]
     if len(stacks) != 1:
         raise _NotCoveredError(f"{len(stacks)} animation stacks")
-    node_of = {}  # curve node id -> (model name, property)
+    node_of = {}  # curve node id -> (model name, is it a bone, property)
     for link in connections[3]:
-        node, model = by_id.get(link[1][1]), by_id.get(link[1][2])
-        if node is not None and model is not None and node[0] == b"AnimationCurveNode" and model[0] == b"Model":
-            node_of[link[1][1]] = (model[1][1].split(b"\x00")[0].decode(), link[1][3].decode())
+        node, owner = by_id.get(link[1][1]), by_id.get(link[1][2])
+        if node is None or node[0] != b"AnimationCurveNode" or owner is None or owner[0] == b"AnimationLayer":
+            continue
+        if owner[0] not in (b"Model", b"NodeAttribute"):  # a shape key's, which bones may drive
+            raise _NotCoveredError(f"animation curves on a {owner[0].decode()}")
+        name = owner[1][1].split(b"\x00")[0].decode()
+        node_of[link[1][1]] = (name, owner[0] == b"Model" and owner[1][2] == b"LimbNode", link[1][3].decode())
     locations, angles = bone_curves(take.rig.skeleton, take.rotations, take.translations)
     bone = {name: k for k, name in enumerate(take.rig.bone_names)}
     size = max(float(np.abs(locations).max()), 1e-9)
@@ -91,16 +96,16 @@ def _write_with_curves(source: str, target, take) -> None:
         curve = by_id.get(link[1][1])
         if curve is None or curve[0] != b"AnimationCurve" or link[1][2] not in node_of:
             continue
-        model, prop = node_of[link[1][2]]
-        axis = "XYZ".index(link[1][3].decode()[-1])
+        model, limb, prop = node_of[link[1][2]]
         baked = np.asarray(_child(curve, b"KeyValueFloat")[1][0], dtype=np.float64)
-        if prop not in _PROPS or len(baked) != 2:
+        if len(baked) != 2 or (limb and prop not in _PROPS):
             raise _NotCoveredError(f"an unexpected curve: {model} {prop}")
-        if model in bone:
+        if limb and model in bone:
+            axis = "XYZ".index(link[1][3].decode()[-1])
             k = bone[model]
             values = (locations[:, k, axis], angles[:, k, axis], np.ones(n))[_PROPS[prop]]
             _check(model, prop, baked, values[:2], size)
-        elif held(baked):  # the armature's own transform (and any other object's) is held
+        elif held(baked):  # the armature's own transform, a still camera's lens: held
             values = np.full(n, baked[0])
         else:
             raise _NotCoveredError(f"{model} moves")
@@ -108,13 +113,14 @@ def _write_with_curves(source: str, target, take) -> None:
         _child(curve, b"KeyValueFloat")[1][0] = (values[[0, -1]] if few else values).astype(np.float32)
         _child(curve, b"KeyTime")[1][0] = ends if few else times
         _child(curve, b"KeyAttrRefCount")[1][0] = np.array([2 if few else n], dtype=np.int32)
+    stop = int(length / fps * KTIME_PER_SECOND)  # as the exporter times an action's stack: from its start
     for prop in _child(stacks[0], b"Properties70")[3]:
         if prop[1][0] in (b"LocalStop", b"ReferenceStop"):
-            prop[1][4] = int(times[-1])
+            prop[1][4] = stop
     for entry in _child(root, b"Takes")[3]:
         for time in entry[3] if entry[0] == b"Take" else ():
             if time[0] in (b"LocalTime", b"ReferenceTime"):
-                time[1][:2] = [int(frame / fps * KTIME_PER_SECOND) for frame in take.frames[[0, -1]]]
+                time[1][:2] = [0, stop]
     encode_bin.write(str(target), _encodable(root, encode_bin), version)
 
 

@@ -132,3 +132,49 @@ def test_a_scene_the_numpy_curves_do_not_cover_is_baked_by_blender(blender, cmu_
     bpy.data.actions.remove(spare)
     assert (tmp_path / "two.fbx").stat().st_size > 0 and fbx_io.export_fbx(tmp_path / "one.fbx") == "numpy curves"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith("eld_two_frames_")]  # its temporary file removed
+
+
+def _parsed_times(path):
+    """The animation stack's and the take's times, and each curve's key times by (model, property, axis)."""
+    from io_scene_fbx import parse_fbx
+
+    root, _ = parse_fbx.parse(str(path), use_namedtuple=False)
+    child = {e[0]: e for e in root[3]}
+    by_id = {e[1][0]: e for e in child[b"Objects"][3] if e[1]}
+    (stack,) = [e for e in child[b"Objects"][3] if e[0] == b"AnimationStack"]
+    stops = {p[1][0]: p[1][4] for e in stack[3] for p in e[3] if p[1][0] in (b"LocalStop", b"ReferenceStop")}
+    takes = [tuple(t[1]) for e in child[b"Takes"][3] if e[0] == b"Take" for t in e[3] if t[0].endswith(b"Time")]
+    owner = {c[1][1]: (by_id[c[1][2]][1][1], c[1][3]) for c in child[b"Connections"][3]
+             if c[1][2] in by_id and by_id[c[1][2]][0] in (b"Model", b"NodeAttribute") and len(c[1]) > 3}  # fmt: skip
+    curves = {}
+    for c in child[b"Connections"][3]:
+        curve = by_id.get(c[1][1])
+        if curve is not None and curve[0] == b"AnimationCurve" and c[1][2] in owner:
+            times = next(e for e in curve[3] if e[0] == b"KeyTime")[1][0]
+            curves[owner[c[1][2]] + (c[1][3],)] = np.asarray(times)
+    return stops, takes, curves
+
+
+def test_the_numpy_file_times_a_take_that_starts_later_as_blenders_bake_does(blender, cmu_dir, tmp_path):
+    """Keys from frame 5, and a still camera in the scene (the exporter bakes its lens with the take):
+    the stack, the take and every curve timed as Blender's own bake with every key kept times them."""
+    obj = _mixamo_scene(cmu_dir, frames=40)
+    for fc in fcurves(obj):
+        co = np.empty(2 * len(fc.keyframe_points), dtype=np.float32)
+        fc.keyframe_points.foreach_get("co", co)
+        co[0::2] += 4.0
+        fc.keyframe_points.foreach_set("co", co)
+        fc.update()
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    assert tuple(obj.animation_data.action.frame_range) == (5.0, 44.0)
+    assert addon("fbx_io").export_fbx(tmp_path / "numpy.fbx") == "numpy curves"
+    bpy.ops.export_scene.fbx(filepath=str(tmp_path / "baked.fbx"), add_leaf_bones=False, bake_anim_simplify_factor=0.0)
+    (our_stops, our_takes, ours), (stops, takes, blenders) = (
+        _parsed_times(tmp_path / n) for n in ("numpy.fbx", "baked.fbx")
+    )
+    assert our_stops == stops and our_takes == takes and stops[b"LocalStop"] == 39 * 46_186_158_000 // 30
+    assert ours.keys() == blenders.keys() and any(k[1] == b"FocalLength" for k in ours)
+    for key, times in ours.items():  # a held curve keeps its first and last key
+        expected = blenders[key] if len(times) == len(blenders[key]) else blenders[key][[0, -1]]
+        np.testing.assert_array_equal(times, expected, err_msg=str(key))
