@@ -33,23 +33,23 @@ def export_fbx(path) -> str:
     """Write the scene's animated armature to ``path`` as FBX; returns how: "numpy curves", or
     "Blender's bake (why)" where the numpy curves do not cover the scene."""
     try:
-        armature, take, length = _the_take()
-    except _NotCoveredError as exc:
+        _export_with_numpy_curves(path)
+        return "numpy curves"
+    except Exception as exc:  # noqa: BLE001 - a file this path cannot write is still written, by Blender
         blender_io.export_fbx(path)
-        return f"Blender's bake ({exc})"
+        reason = str(exc) if isinstance(exc, _NotCoveredError) else f"the numpy curves failed: {exc!r}"
+        return f"Blender's bake ({reason})"
+
+
+def _export_with_numpy_curves(path) -> None:
+    armature, take, length = _the_take()
     handle, baked = tempfile.mkstemp(suffix=".fbx", prefix="eld_two_frames_")
     os.close(handle)
     try:
         blender_io.export_fbx_first_frames(baked, armature, int(take.frames[0]))
-        try:
-            _write_with_curves(baked, path, take, length)
-        except Exception as exc:  # noqa: BLE001 - a file this path cannot write is still written, by Blender
-            blender_io.export_fbx(path)
-            reason = str(exc) if isinstance(exc, _NotCoveredError) else f"the numpy curves failed: {exc!r}"
-            return f"Blender's bake ({reason})"
+        _write_with_curves(baked, path, take, length)
     finally:
         os.remove(baked)
-    return "numpy curves"
 
 
 def _the_take():
@@ -125,14 +125,12 @@ def _write_with_curves(source: str, target, take, length: float) -> None:
 
 
 def _check(model: str, prop: str, baked, ours, size: float) -> None:
-    difference = np.abs(baked - ours)
     if prop == "Lcl Rotation":
-        difference = np.abs((baked - ours + 180.0) % 360.0 - 180.0)
+        difference = np.abs((baked - ours + 180.0) % 360.0 - 180.0)  # a whole turn apart is the same
         limit = TOLERANCE_DEGREES
-    elif prop == "Lcl Scaling":
-        limit = TOLERANCE_LOCATION
     else:
-        limit = TOLERANCE_LOCATION * size
+        difference = np.abs(baked - ours)
+        limit = TOLERANCE_LOCATION * (1.0 if prop == "Lcl Scaling" else size)
     if difference.max() > limit:
         raise _NotCoveredError(f"{model}'s {prop} differs from Blender's by {difference.max():.2g}")
 
