@@ -308,7 +308,8 @@ def evaluate_rate(
     ``clean``: the RMSE is the change; ``eld_ungated`` is the model without the jitter gate (and so
     without the hold of Keep Foot Contacts, which takes the gate's share);
     ``eld_unrepaired`` leaves out the frames where the add-on found and repaired a fault too) and to
-    its own output of the 1 cm jitter protocol (``second_pass``). ``glitches``: take -> unscored frames."""
+    its own output of the 1 cm jitter protocol (``second_pass``; ``eld_unrepaired`` there leaves out
+    the frames the second pass repaired). ``glitches``: take -> unscored frames."""
     cells: dict[tuple, Cell] = {}
     found: dict[tuple, ContactScore] = {}
     cleaned_once = {}
@@ -349,7 +350,10 @@ def evaluate_rate(
             if name in cleaned_once:
                 once = cleaned_once[name]
                 again = addon_missing(once, none, denoiser, rest, fps)
-                runs[("second_pass", "eld")] = (addon_denoise(denoiser, once, again, rest, fps), once, None)
+                twice = addon_denoise(denoiser, once, again, rest, fps)
+                runs[("second_pass", "eld")] = (twice, once, None)
+                # a fault the first pass's input hid (a spin under the jitter) found and repaired in the second
+                runs[("second_pass", "eld_unrepaired")] = (twice, once, glitches[name] | again.any(axis=1))
             for (protocol, method), (estimate, reference, unscored) in runs.items():
                 for group in (motion_type, "all"):
                     cells.setdefault((protocol, group, method), Cell()).add(

@@ -429,10 +429,12 @@ def rates_section(records: list[dict]) -> str:
         "`outside repairs`: also leaving out the frames where the add-on found a fault in the clean take "
         "(a spike it filled), with how many frames those were; `ungated`: the model alone, without the "
         "gates on the take's jitter and on its correction's; `second pass`: the 1 cm jitter take's cleaned "
-        "result cleaned again. The worst motion type in brackets.",
+        "result cleaned again, and outside the frames where that second pass found and repaired a fault "
+        "(a spin the first pass's jitter hid), with how many frames those were. The worst motion type in brackets.",
         "",
-        "| rate | clean | outside repairs | repaired frames | ungated | second pass |",
-        "|---|---|---|---|---|---|",
+        "| rate | clean | outside repairs | repaired frames | ungated | second pass | outside repairs "
+        "| repaired frames |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for fps in rates:
         idx = _index([r for r in records if r.get("fps") == fps])
@@ -444,12 +446,15 @@ def rates_section(records: list[dict]) -> str:
             value, motion = max(found)
             return f"{idx[(protocol, 'all', method)]['rmse_cm']:.3f} ({motion} {value:.3f})"
 
-        kept, unrepaired = idx.get(("clean", "all", "eld")), idx.get(("clean", "all", "eld_unrepaired"))
-        repaired = "-"
-        if kept is not None and unrepaired is not None:
-            repaired = f"{unrepaired['glitch_frames'] - kept['glitch_frames']} of {kept['frames']}"
-        lines.append(f"| {fps:g} fps | {worst('clean', 'eld')} | {worst('clean', 'eld_unrepaired')} | {repaired} | "
-                     f"{worst('clean', 'eld_ungated')} | {worst('second_pass', 'eld')} |")  # fmt: skip
+        def repaired(protocol, idx=idx):
+            kept, unrepaired = idx.get((protocol, "all", "eld")), idx.get((protocol, "all", "eld_unrepaired"))
+            if kept is None or unrepaired is None:
+                return "-"
+            return f"{unrepaired['glitch_frames'] - kept['glitch_frames']} of {kept['frames']}"
+
+        lines.append(f"| {fps:g} fps | {worst('clean', 'eld')} | {worst('clean', 'eld_unrepaired')} | "
+                     f"{repaired('clean')} | {worst('clean', 'eld_ungated')} | {worst('second_pass', 'eld')} | "
+                     f"{worst('second_pass', 'eld_unrepaired')} | {repaired('second_pass')} |")  # fmt: skip
     lines.append("")
     return "\n".join(lines) + "\n"
 

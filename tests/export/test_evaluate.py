@@ -203,3 +203,29 @@ def test_the_fault_suite_is_scored_through_the_addon_path(cmu_dir):
     assert clean["false_alarm_frames"] == 0 and clean["frames"] == sum(len(t[3]) for t in takes)
     section = report.faults_section(records)
     assert "| 120 fps | swaps |" in section and "| 120 fps | test | boxing | 0 of 1847 | 0.00% |" in section
+
+
+def test_the_second_pass_is_scored_outside_the_faults_it_repairs(cmu_dir):
+    """05_17 at 30 fps: the first pass under 1 cm of jitter leaves part of the reference's right-foot
+    spin, the second pass repairs it, and the evaluation scores the second pass both ways: over
+    every frame but the capture glitches (the old column) and also outside its own repairs, which
+    leave nothing changed (issue 13's 0.05 cm) and are counted in the frames it leaves out."""
+    from eld_blender.core.protocols import PROTOCOLS, positions_at_rate
+    from eld_blender.inference import load_model
+    from model_export import report
+
+    positions, _ = take_model_positions(cmu_dir / "05_17.bvh.gz")
+    glitches = {"05_17.bvh.gz": evaluate.glitches_at_rate(positions, 30.0)}
+    takes = [("05_17.bvh.gz", "05", "dancing", positions_at_rate(positions, 30.0), 30.0)]
+    jitter = [p for p in PROTOCOLS if p.name == "jitter1cm"]
+    models = {"eld": (load_model("eld"), True)}
+    records = evaluate.evaluate_rate(takes, 30.0, jitter, evaluate.tuned_params(30.0), models, glitches)
+    cell = {(r["protocol"], r["motion_type"], r["method"]): r for r in records}
+    every, outside = cell[("second_pass", "all", "eld")], cell[("second_pass", "all", "eld_unrepaired")]
+    assert every["rmse_cm"] > 0.1 and outside["rmse_cm"] <= 0.05, (every["rmse_cm"], outside["rmse_cm"])
+    repaired = outside["glitch_frames"] - every["glitch_frames"]
+    assert 1 <= repaired <= 20 and outside["frames"] == every["frames"] == 259  # every frame at 30 fps
+    table = report.rates_section(records + [dict(r, fps=120.0) for r in records])  # the section wants two rates
+    row = next(line for line in table.splitlines() if line.startswith("| 30 fps | 0."))
+    assert row.endswith(f"| {outside['rmse_cm']:.3f} (dancing {outside['rmse_cm']:.3f}) | {repaired} of "
+                        f"{every['frames']} |"), row  # fmt: skip
