@@ -3,6 +3,12 @@
     python -m model_export.train --config eld --out checkpoints/eld.pt
     python -m model_export.train --config eld_paper --out checkpoints/eld_paper.pt
     python -m model_export.train --smoke --out /tmp/smoke.pt      # < 1 minute, for the tests
+    python -m model_export.train --config bra --budget-s 3600 --resume   # an hour now, more later
+
+A long run can be spread over sittings: after every epoch the run's whole state (weights, optimiser,
+schedules, random streams, history) is saved beside ``--out`` as ``<out>.progress``; ``--budget-s``
+stops after the first epoch that ends past it, and ``--resume`` goes on from there as if the run
+had not stopped (the same weights as one run, on the same thread count).
 
 Corruption is sampled on the fly (jitter over a range of SNR and sigma, gaps, occlusions, spikes),
 so every epoch sees new noise on the same clean windows. The loss is the paper's eq. 4:
@@ -53,7 +59,11 @@ DEFAULTS = dict(
     ablate="",  # comma-separated ablations to apply (files in ablations/, see ABLATIONS_DIR)
     init="",  # a checkpoint of the same config to start from (fine-tuning); "" trains from scratch
     relative_floor_cm=2.0,  # the relative loss's floor (see RELATIVE_FLOOR); smaller weighs small jitter more
+    budget_s=0.0,  # stop after the first epoch that ends this many seconds in, its progress kept (0: no limit)
+    resume=False,  # go on from <out>.progress, the last finished epoch of this same run, if there is one
 )
+#: What may differ between the sittings of one run (--resume): where it runs, not what it trains.
+SITTING_ARGS = ("data_dir", "threads", "budget_s", "resume")
 # Each improvement of `eld` over `eld_paper` can be undone to measure what it brings: one small
 # config file per ablation beside this file (ablations/NAME.json: "model" fields of ELDConfig and
 # "training" choices to replace), named with --ablate NAME[,NAME].
@@ -293,8 +303,9 @@ def _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, 
     return losses
 
 
-def train(args: argparse.Namespace) -> dict:
-    """Train ``--config`` on the training subjects; the checkpoint keeps the best validation epoch."""
+def train(args: argparse.Namespace) -> dict | None:
+    """Train ``--config`` on the training subjects; the checkpoint keeps the best validation epoch.
+    None where ``--budget-s`` stopped the run before its last epoch (``--resume`` goes on with it)."""
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
@@ -305,7 +316,7 @@ def train(args: argparse.Namespace) -> dict:
     floor = (args.relative_floor_cm / settings.coordinate_scale_cm) ** 2
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, amsgrad=choices["amsgrad"])
     parents = torch.as_tensor(MODEL_PARENTS)
-    epochs = 1 if args.smoke else (args.epochs or choices["epochs"])
+    epochs = args.epochs or (1 if args.smoke else choices["epochs"])
     hop = args.hop or choices["hop"]
     batch_size = 8 if args.smoke else args.batch_size
     length = clip_frames(settings.window, choices["context"])
@@ -317,8 +328,23 @@ def train(args: argparse.Namespace) -> dict:
     )
     decay = choices["lr_decay"]  # per epoch (SmoothNet); the others keep theirs
     epoch_scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=decay) if decay != 1.0 else None
-    history, best = [], None
-    for epoch in range(1, epochs + 1):
+    history, best, first_epoch = [], None, 1
+    progress = args.out + ".progress"
+    if args.resume and os.path.exists(progress):
+        state = torch.load(progress, map_location="cpu", weights_only=False)
+        if state["run"] != _run(args):
+            changed = sorted(k for k in state["run"] if state["run"][k] != _run(args).get(k))
+            raise SystemExit(f"{progress} is another run's (it differs in {changed}): remove it, or resume that run")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        for schedule, key in ((scheduler, "scheduler"), (epoch_scheduler, "epoch_scheduler")):
+            if schedule is not None:
+                schedule.load_state_dict(state[key])
+        rng.bit_generator.state = state["numpy_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        history, best, first_epoch = state["history"], state["best"], state["epoch"] + 1
+        print(f"resuming {progress} after epoch {state['epoch']} of {epochs}", flush=True)
+    for epoch in range(first_epoch, epochs + 1):
         start = time.time()
         epoch_batches = batches(
             train_takes, settings, reference, choices["augment"], rng, batch_size, hop, context=choices["context"]
@@ -345,6 +371,12 @@ def train(args: argparse.Namespace) -> dict:
         )
         if best is None or val_rmse < best["val_rmse_cm"]:
             best = dict(history[-1], state_dict={k: v.detach().clone() for k, v in model.state_dict().items()})
+        if epoch < epochs:
+            _save_progress(progress, args, epoch, model, optimizer, scheduler, epoch_scheduler, rng, history, best)
+            if args.budget_s and time.time() - t0 >= args.budget_s:
+                print(f"stopped after epoch {epoch} of {epochs} ({time.time() - t0:.0f} s): go on with --resume",
+                      flush=True)  # fmt: skip
+                return None
     checkpoint = {
         "model_args": cfg.to_dict(),
         "config_name": args.config,
@@ -357,12 +389,38 @@ def train(args: argparse.Namespace) -> dict:
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     torch.save(checkpoint, args.out)
+    if os.path.exists(progress):
+        os.remove(progress)  # the run is done: a later --resume starts a new one
     print(
         f"saved {args.out} (best epoch {best['epoch']}, val RMSE {best['val_rmse_cm']:.2f} cm, "
         f"{np.mean([h['seconds'] for h in history]):.1f} s/epoch, total {time.time() - t0:.0f} s)",
         flush=True,
     )
     return checkpoint
+
+
+def _run(args: argparse.Namespace) -> dict:
+    """The arguments that make a run what it is (not SITTING_ARGS)."""
+    return {k: v for k, v in vars(args).items() if k not in SITTING_ARGS}
+
+
+def _save_progress(path, args, epoch, model, optimizer, scheduler, epoch_scheduler, rng, history, best) -> None:
+    """The run's whole state after ``epoch``, written whole or not at all (a stop mid-write keeps the last)."""
+    state = dict(
+        run=_run(args),
+        epoch=epoch,
+        model=model.state_dict(),
+        optimizer=optimizer.state_dict(),
+        scheduler=scheduler.state_dict() if scheduler is not None else None,
+        epoch_scheduler=epoch_scheduler.state_dict() if epoch_scheduler is not None else None,
+        numpy_rng=rng.bit_generator.state,
+        torch_rng=torch.get_rng_state(),
+        history=history,
+        best=best,
+    )
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    torch.save(state, path + ".tmp")
+    os.replace(path + ".tmp", path)
 
 
 def parse_args(argv=None) -> argparse.Namespace:

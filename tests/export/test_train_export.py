@@ -10,7 +10,7 @@ import torch
 from eld_blender.core.jointset import MODEL_JOINTS
 from eld_blender.core.pipeline import PipelineSettings
 from eld_blender.inference import OUTPUT_NAME, ModelError, load_model, shipped_model_path
-from model_export import export
+from model_export import export, train
 
 
 def test_smoke_training_writes_a_rebuildable_checkpoint(smoke_checkpoint):
@@ -125,7 +125,6 @@ def test_every_config_smoke_trains_exports_and_cleans_a_take(config, cmu_dir, tm
     """The comparators train, export with parity and run through the add-on's loader on a real take;
     SmoothNet keeps its windows at every frame, averaged, its gaps filled linearly before it."""
     from eld_blender.core.cmu import take_model_positions
-    from model_export import train
 
     checkpoint = tmp_path / f"{config}.pt"
     train.train(train.parse_args(["--smoke", "--config", config, "--data-dir", str(cmu_dir), "--out", str(checkpoint)]))
@@ -156,3 +155,22 @@ def test_smoothnet_loss_is_l1_on_positions_plus_a_tenth_of_l1_on_accelerations()
     pred[0, 2, 0] = 1.0  # one coordinate off by 1 in one frame: its second differences 1, -2, 1
     expected = 1.0 / 15 + 0.1 * (1 + 2 + 1) / 9
     assert float(smoothnet_loss(pred, target)) == pytest.approx(expected)
+
+
+def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu_dir, tmp_path):
+    """--budget-s stops after an epoch and keeps the run's state beside --out; --resume refuses a
+    different run's state, and goes on with its own to the very weights and losses of one unbroken
+    run (the optimiser, schedules and random streams carried over), then clears the state."""
+    base = ["--smoke", "--config", "eld", "--data-dir", str(cmu_dir), "--epochs", "2", "--threads", "1"]
+    whole = train.train(train.parse_args([*base, "--out", str(tmp_path / "whole.pt")]))
+    out, progress = tmp_path / "split.pt", tmp_path / "split.pt.progress"
+    assert train.train(train.parse_args([*base, "--out", str(out), "--budget-s", "0.001"])) is None
+    assert progress.exists() and not out.exists()
+    with pytest.raises(SystemExit, match=r"differs in \['lr'\]"):
+        train.train(train.parse_args([*base, "--out", str(out), "--resume", "--lr", "0.01"]))
+    split = train.train(train.parse_args([*base, "--out", str(out), "--resume", "--threads", "1"]))
+    assert out.exists() and not progress.exists()
+    assert [h["epoch"] for h in split["history"]] == [1, 2]
+    assert [h["val_loss"] for h in split["history"]] == [h["val_loss"] for h in whole["history"]]
+    for name, weights in whole["state_dict"].items():
+        assert torch.equal(split["state_dict"][name], weights), name
