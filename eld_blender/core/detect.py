@@ -194,6 +194,13 @@ JUMP_THRESHOLD = 8.0
 JUMP_SHARED = 0.5
 JUMP_RETURN = 0.5
 JUMP_MOST_FRAMES = 12
+#: A step that stretches the joint's bones (to its parent or a child) by at least JUMP_STRETCH_CM and
+#: JUMP_STRETCH_NOISE times their local change (the median over blocks of JITTER_BLOCK_S), standing
+#: JUMP_THRESHOLD robust deviations above its own, needs only JUMP_MIN_CM at any rate: motion turns
+#: bones and does not stretch them, so this holds at 24 fps as at 120, where fast motion's steps hide
+#: a jump's (chosen on the training and validation subjects: docs/RESULTS.md, "Jumps at low rates").
+JUMP_STRETCH_CM = 4.0
+JUMP_STRETCH_NOISE = 4.0
 #: A flip: the same step of a bone (a joint about its parent, shared by what hangs from it), back
 #: within FLIP_MOST_FRAMES and FLIP_MOST_S (a longer wait at low rates pairs a spin's exit with a
 #: later fast step); its least step grows as the frame time to this power (kicks at 24-30 fps step a
@@ -247,19 +254,23 @@ def local_jitter_cm(joint_positions: npt.NDArray, fps: float, cm_per_unit: float
     take (the SNR protocol's per segment, a marker lost for a while) is met where it is. 0 where
     nothing is seen."""
     k = JITTER_DIFFERENCE_ORDER
-    n_frames, n_joints = joint_positions.shape[:2]
     block = max(4 * k, int(round(JITTER_BLOCK_S * fps)))  # a fault of a few frames leaves most of a block
-    squared = _squared_differences(joint_positions)
-    n_blocks = max(1, -(-len(squared) // block))
-    padded = np.full((n_blocks * block, n_joints), np.nan)
-    padded[: len(squared)] = squared
-    per_block = _block_medians(padded.reshape(n_blocks, block, n_joints))
-    per_block = np.nan_to_num(_sigma_cm(per_block, cm_per_unit))
+    steps = np.arange(max(len(joint_positions) - 1, 0)) + k // 2  # each step's row of the differences
+    return _sigma_cm(_local_medians(_squared_differences(joint_positions), block, steps), cm_per_unit)
+
+
+def _local_medians(values: npt.NDArray, block: int, rows: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+    """(len(rows), columns) for each of ``rows``, the largest of the medians (NaN left out) of each
+    column of ``values`` (n, columns) over its block of ``block`` rows and the blocks either side; 0
+    where nothing is seen."""
+    n_blocks = max(1, -(-len(values) // block))
+    padded = np.full((n_blocks * block, values.shape[1]), np.nan)
+    padded[: len(values)] = values
+    per_block = np.nan_to_num(_block_medians(padded.reshape(n_blocks, block, values.shape[1])))
     widest = per_block.copy()
     widest[1:] = np.maximum(widest[1:], per_block[:-1])
     widest[:-1] = np.maximum(widest[:-1], per_block[1:])
-    rows = np.minimum((np.arange(max(n_frames - 1, 0)) + k // 2) // block, n_blocks - 1)  # a step's block
-    return widest[rows]
+    return widest[np.minimum(rows // block, n_blocks - 1)]
 
 
 def _block_medians(blocks: npt.NDArray) -> npt.NDArray[np.float64]:
@@ -405,7 +416,33 @@ def jumping_joints(
     step off it (see JUMP_*), its parent and children not stepping with it, and a step back."""
     parents = np.asarray(parents)
     neighbours = [np.r_[parents[j], np.flatnonzero(parents == j)] for j in range(len(parents))]
-    return _stepped_off(joint_positions, fps, cm_per_unit, noise_floor_cm, JUMP_MOST_FRAMES, neighbours, 1.0)
+    stretch = bone_stretch_steps(joint_positions, parents) * cm_per_unit
+    least_stretch = np.full(stretch.shape, np.inf)
+    columns = np.flatnonzero((stretch >= JUMP_STRETCH_CM).any(axis=0))  # a rig's bones never stretch: often none
+    if len(columns):
+        block = max(4, int(round(JITTER_BLOCK_S * fps)))
+        seen = np.where(stretch[:, columns] > 0, stretch[:, columns], np.nan)
+        least_stretch[:, columns] = np.maximum(
+            JUMP_STRETCH_CM, JUMP_STRETCH_NOISE * _local_medians(seen, block, np.arange(len(stretch)))
+        )
+    return _stepped_off(
+        joint_positions, fps, cm_per_unit, noise_floor_cm, JUMP_MOST_FRAMES, neighbours, 1.0, (stretch, least_stretch)
+    )
+
+
+def bone_stretch_steps(joint_positions: npt.NDArray, parents: npt.NDArray[np.int64] = MODEL_PARENTS) -> npt.NDArray:
+    """(frames - 1, joints) how much the bones at each joint (to its parent and its children) change
+    their length from one frame to the next, the most of them (0 where not seen): a joint that leaves
+    its bones' ends behind stretches them, a body's motion does not."""
+    parents = np.asarray(parents)
+    child = np.flatnonzero(parents >= 0)
+    size = np.full(joint_positions.shape[:2], np.nan)
+    size[:, child] = lengths(joint_positions[:, child] - joint_positions[:, parents[child]])
+    change = np.nan_to_num(np.abs(np.diff(size, axis=0)))  # (steps, joints): the bone to each joint's parent
+    out = change.copy()
+    for j in child:  # the bone to a child counts at its parent too
+        np.maximum(out[:, parents[j]], change[:, j], out=out[:, parents[j]])
+    return out
 
 
 def flipped_bones(
@@ -426,11 +463,14 @@ def flipped_bones(
     return _stepped_off(bones, fps, cm_per_unit, noise_floor_cm, most, None, FLIP_RATE_POWER)
 
 
-def _stepped_off(values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbours, power) -> npt.NDArray[np.bool_]:
+def _stepped_off(
+    values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbours, power, stretch=None
+) -> npt.NDArray[np.bool_]:
     """(frames, joints) the frames between a step of a joint's ``values`` (frames, joints, 3) off
     their path (larger than the joint's ``noise_floor_cm``) and the step back that undoes it within
     ``most_frames``; with ``neighbours`` (per joint, the joints whose steps must be smaller) only
-    steps that those do not share."""
+    steps that those do not share; with ``stretch`` ((steps, joints) how much each step stretches the
+    joint's bones, and the least that counts, cm) a step that stretches them needs only JUMP_MIN_CM."""
     n_frames, n_joints = values.shape[:2]
     out = np.zeros((n_frames, n_joints), dtype=bool)
     if n_frames < 6:
@@ -443,6 +483,11 @@ def _stepped_off(values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbou
         least = np.maximum(JUMP_MIN_CM * max(1.0, JUMP_FULL_FPS / fps) ** power, noise_floor_cm)
         large = size * cm_per_unit >= least
     candidate = _standing_out(size, large, JUMP_THRESHOLD)
+    if stretch is not None:  # a step that stretches its bones as no motion does: the full-rate least
+        stretched, least_stretch = stretch
+        with np.errstate(invalid="ignore"):
+            stretching = (size * cm_per_unit >= JUMP_MIN_CM) & (stretched >= least_stretch)
+        candidate |= _standing_out(stretched, stretching, JUMP_THRESHOLD)
     with np.errstate(invalid="ignore"):  # the step itself, not the half-size echoes either side of it
         candidate[1:-1] &= (size[1:-1] >= size[:-2]) & (size[1:-1] >= size[2:])
     for j in np.flatnonzero(candidate[:, 1:].any(axis=0)) + 1:  # loops over joints with candidates, then over them

@@ -54,6 +54,34 @@ def test_the_fault_suite_is_found(takes, fps, least):
         assert hit >= least * total, (protocol.name, hit, total)
 
 
+@pytest.mark.parametrize("fps", [24.0, 30.0])
+def test_a_jump_that_stretches_its_bones_is_found_at_low_rates(takes, fps):
+    """At 24 and 30 fps a step of 10-12 cm is no more than fast motion's (a kick steps a shin 13-17 cm
+    a frame), but a joint that jumps off its bones stretches them as no motion does: jumps of 10 and
+    12 cm along the bone to the parent, on 0.5 cm of jitter, are found on every take, their frames
+    and no others taken for jumps."""
+    from eld_blender.core.corruption import add_jitter_cm
+
+    rng = np.random.default_rng(3)
+    for name in TEST_TAKES:
+        truth = positions_at_rate(takes[name], fps)
+        noisy = add_jitter_cm(truth, 0.5, rng)
+        jumped = []
+        for joint, frame, cm in (("lForeArm", len(truth) // 3, 10.0), ("rFoot", 2 * len(truth) // 3, 12.0)):
+            j = MODEL_JOINTS.index(joint)
+            along = truth[frame, j] - truth[frame, MODEL_PARENTS[j]]
+            noisy[frame : frame + 6, j] += cm * along / np.linalg.norm(along)
+            jumped.append((j, frame))
+        jumps = find_faults(noisy, fps)["jumps"]
+        for j, frame in jumped:
+            assert jumps[frame : frame + 6, j].all(), (name, MODEL_JOINTS[j], np.flatnonzero(jumps[:, j]))
+        others = jumps.copy()
+        for j, frame in jumped:
+            others[frame - 1 : frame + 7, j] = False  # the jump and its step margin
+        found = {MODEL_JOINTS[j]: fault_runs(others[:, j]) for j in np.flatnonzero(others.any(axis=0))}
+        assert not others.any(), (name, found)
+
+
 def test_faults_are_seeded_apart_and_move_what_they_say(takes):
     """Each corruption is the same for the same seed, its faults do not overlap, flips and swaps keep
     every bone's length, and the faulty entries are exactly those moved FAULT_VISIBLE_CM or more."""
