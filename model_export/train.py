@@ -333,7 +333,8 @@ def train(args: argparse.Namespace) -> dict | None:
     if args.resume and os.path.exists(progress):
         state = torch.load(progress, map_location="cpu", weights_only=False)
         if state["run"] != _run(args):
-            changed = sorted(k for k in state["run"] if state["run"][k] != _run(args).get(k))
+            now = _run(args)
+            changed = sorted(k for k in state["run"].keys() | now.keys() if state["run"].get(k) != now.get(k))
             raise SystemExit(f"{progress} is another run's (it differs in {changed}): remove it, or resume that run")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
@@ -383,14 +384,19 @@ def train(args: argparse.Namespace) -> dict | None:
         "state_dict": best["state_dict"],
         "pipeline": asdict(settings),
         "subjects": {k: list(v) for k, v in SPLIT.items()},
-        "training": dict(vars(args), augment=asdict(choices["augment"]), best_epoch=best["epoch"]),
+        "training": dict(  # what was trained, not how it was sat (a run in sittings exports as one run)
+            {k: v for k, v in vars(args).items() if k not in ("budget_s", "resume")},
+            augment=asdict(choices["augment"]),
+            best_epoch=best["epoch"],
+        ),
         "history": history,
         "version": VERSION,
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     torch.save(checkpoint, args.out)
-    if os.path.exists(progress):
-        os.remove(progress)  # the run is done: a later --resume starts a new one
+    for leftover in (progress, progress + ".tmp"):  # the run is done: a later --resume starts a new one
+        if os.path.exists(leftover):
+            os.remove(leftover)
     print(
         f"saved {args.out} (best epoch {best['epoch']}, val RMSE {best['val_rmse_cm']:.2f} cm, "
         f"{np.mean([h['seconds'] for h in history]):.1f} s/epoch, total {time.time() - t0:.0f} s)",
@@ -400,8 +406,9 @@ def train(args: argparse.Namespace) -> dict | None:
 
 
 def _run(args: argparse.Namespace) -> dict:
-    """The arguments that make a run what it is (not SITTING_ARGS)."""
-    return {k: v for k, v in vars(args).items() if k not in SITTING_ARGS}
+    """The arguments that make a run what it is (not SITTING_ARGS), its checkpoint's path absolute."""
+    run = {k: v for k, v in vars(args).items() if k not in SITTING_ARGS}
+    return dict(run, out=os.path.abspath(args.out))
 
 
 def _save_progress(path, args, epoch, model, optimizer, scheduler, epoch_scheduler, rng, history, best) -> None:
@@ -433,6 +440,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.config not in CONFIGS:
         parser.error(f"--config must be one of {sorted(CONFIGS)}")
+    if args.budget_s < 0:
+        parser.error("--budget-s must be 0 (no limit) or more")
     unknown = set(filter(None, args.ablate.split(","))) - set(ablations())
     if unknown:
         parser.error(f"unknown ablation {sorted(unknown)}; known: {ablations()}")

@@ -470,7 +470,9 @@ def _stepped_off(
     their path (larger than the joint's ``noise_floor_cm``) and the step back that undoes it within
     ``most_frames``; with ``neighbours`` (per joint, the joints whose steps must be smaller) only
     steps that those do not share; with ``stretch`` ((steps, joints) how much each step stretches the
-    joint's bones, and the least that counts, cm) a step that stretches them needs only JUMP_MIN_CM."""
+    joint's bones, and the least that counts, cm) a step that stretches them needs only JUMP_MIN_CM,
+    not the noise floor: its own guard is the bones' local change, which the jitter raises and
+    motion does not (the noise floor, from the joint's steps, rises with fast motion at low rates)."""
     n_frames, n_joints = values.shape[:2]
     out = np.zeros((n_frames, n_joints), dtype=bool)
     if n_frames < 6:

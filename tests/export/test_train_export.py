@@ -157,7 +157,7 @@ def test_smoothnet_loss_is_l1_on_positions_plus_a_tenth_of_l1_on_accelerations()
     assert float(smoothnet_loss(pred, target)) == pytest.approx(expected)
 
 
-def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu_dir, tmp_path):
+def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu_dir, tmp_path, capsys):
     """--budget-s stops after an epoch and keeps the run's state beside --out; --resume refuses a
     different run's state, and goes on with its own to the very weights and losses of one unbroken
     run (the optimiser, schedules and random streams carried over), then clears the state."""
@@ -168,8 +168,12 @@ def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu
     assert progress.exists() and not out.exists()
     with pytest.raises(SystemExit, match=r"differs in \['lr'\]"):
         train.train(train.parse_args([*base, "--out", str(out), "--resume", "--lr", "0.01"]))
+    capsys.readouterr()
     split = train.train(train.parse_args([*base, "--out", str(out), "--resume", "--threads", "1"]))
+    sitting = capsys.readouterr().out
+    assert "after epoch 1 of 2" in sitting and "epoch   1 " not in sitting and "epoch   2 " in sitting, sitting
     assert out.exists() and not progress.exists()
+    assert split["training"] == whole["training"] | {"out": str(out)}  # exported as one run is
     assert [h["epoch"] for h in split["history"]] == [1, 2]
     assert [h["val_loss"] for h in split["history"]] == [h["val_loss"] for h in whole["history"]]
     for name, weights in whole["state_dict"].items():
