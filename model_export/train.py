@@ -62,8 +62,10 @@ DEFAULTS = dict(
     budget_s=0.0,  # stop after the first epoch that ends this many seconds in, its progress kept (0: no limit)
     resume=False,  # go on from <out>.progress, the last finished epoch of this same run, if there is one
 )
-#: What may differ between the sittings of one run (--resume): where it runs, not what it trains.
-SITTING_ARGS = ("data_dir", "threads", "budget_s", "resume")
+#: How a run is sat, which its checkpoint does not record (a run in sittings exports as one run) ...
+SITTING_ONLY_ARGS = ("budget_s", "resume")
+#: ... and all that may differ between its sittings (--resume): where it runs, not what it trains.
+SITTING_ARGS = ("data_dir", "threads", *SITTING_ONLY_ARGS)
 # Each improvement of `eld` over `eld_paper` can be undone to measure what it brings: one small
 # config file per ablation beside this file (ablations/NAME.json: "model" fields of ELDConfig and
 # "training" choices to replace), named with --ablate NAME[,NAME].
@@ -332,8 +334,8 @@ def train(args: argparse.Namespace) -> dict | None:
     progress = args.out + ".progress"
     if args.resume and os.path.exists(progress):
         state = torch.load(progress, map_location="cpu", weights_only=False)
-        if state["run"] != _run(args):
-            now = _run(args)
+        now = _run(args)
+        if state["run"] != now:
             changed = sorted(k for k in state["run"].keys() | now.keys() if state["run"].get(k) != now.get(k))
             raise SystemExit(f"{progress} is another run's (it differs in {changed}): remove it, or resume that run")
         model.load_state_dict(state["model"])
@@ -384,8 +386,8 @@ def train(args: argparse.Namespace) -> dict | None:
         "state_dict": best["state_dict"],
         "pipeline": asdict(settings),
         "subjects": {k: list(v) for k, v in SPLIT.items()},
-        "training": dict(  # what was trained, not how it was sat (a run in sittings exports as one run)
-            {k: v for k, v in vars(args).items() if k not in ("budget_s", "resume")},
+        "training": dict(
+            {k: v for k, v in vars(args).items() if k not in SITTING_ONLY_ARGS},
             augment=asdict(choices["augment"]),
             best_epoch=best["epoch"],
         ),
