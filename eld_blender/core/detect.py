@@ -208,6 +208,23 @@ JUMP_STRETCH_NOISE = 4.0
 FLIP_MOST_FRAMES = 24
 FLIP_MOST_S = 0.4
 FLIP_RATE_POWER = 1.5
+#: A twist: what hangs below a knee or elbow turned about the thigh or upper arm off its path, moving
+#: a joint at least TWIST_MIN_CM (the chord at the limb's radius) and JUMP_THRESHOLD robust deviations
+#: above the limb's own turns, and turned back by the same angle (within JUMP_RETURN of it) within
+#: FLIP_MOST_FRAMES at any rate: paired by angle, a real fast turn seldom comes back as exactly, so
+#: this holds at 24 fps, where a kick's steps hide a flip's bone step (chosen on the training and
+#: validation subjects: docs/RESULTS.md, "Flips at low rates").
+TWIST_MIN_CM = 15.0
+#: ... each a lone step: the turns either side of it at most this share of its own (a solver's spin
+#: turns for frames on end, and a flip's pairing across two of them takes the real motion between).
+TWIST_LONE = 0.5
+#: The limbs a twist turns: (the joint at the top of the axis, at its bottom, the joints turned about it)
+TWIST_LIMBS = (
+    ("rThigh", "rShin", ("rFoot", "rFoot_end")),
+    ("lThigh", "lShin", ("lFoot", "lFoot_end")),
+    ("rShldr", "rForeArm", ("rHand", "rHand_end")),
+    ("lShldr", "lForeArm", ("lHand", "lHand_end")),
+)
 #: A fault's entry and its exit at most this far apart (seconds) make one fault, every frame between
 #: missing (a longer pairing at low rates joins two solver spins across the real motion between them) ...
 FAULT_SPAN_S = 1 / 3
@@ -463,6 +480,94 @@ def flipped_bones(
     return _stepped_off(bones, fps, cm_per_unit, noise_floor_cm, most, None, FLIP_RATE_POWER)
 
 
+def twisted_limbs(
+    joint_positions: npt.NDArray, cm_per_unit: float = 1.0, noise_floor_cm: npt.NDArray | float = 0.0
+) -> npt.NDArray[np.bool_]:
+    """(frames, joints) True on the frames where the joints below a knee or elbow (TWIST_LIMBS) have
+    turned about the thigh or upper arm off their path and back (see TWIST_*), the turn moving them
+    more than their ``noise_floor_cm``."""
+    n_frames, n_joints = joint_positions.shape[:2]
+    out = np.zeros((n_frames, n_joints), dtype=bool)
+    if n_frames < 6:
+        return out
+    floors = np.broadcast_to(noise_floor_cm, (n_frames - 1, n_joints))
+    for top_name, axis_name, below_names in TWIST_LIMBS:
+        top, bottom = MODEL_JOINTS.index(top_name), MODEL_JOINTS.index(axis_name)
+        below = np.array([MODEL_JOINTS.index(n) for n in below_names])
+        turn, radius = _twists(joint_positions[:, top], joint_positions[:, bottom], joint_positions[:, below])
+        entry = np.zeros_like(turn)
+        entry[1:-1] = turn[1:-1] - (turn[:-2] + turn[2:]) / 2  # a step off the path: its angle; elsewhere small
+        # the least radius about the entry, which the turns beside it share (a leg kicking straight has none)
+        radius = np.minimum(radius, np.minimum(np.r_[radius[1:], np.inf], np.r_[np.inf, radius[:-1]])) * cm_per_unit
+        size = 2 * radius * np.sin(np.minimum(np.abs(entry), np.pi) / 2)  # how far the turn moves the joints (cm)
+        with np.errstate(invalid="ignore"):
+            large = size >= np.maximum(TWIST_MIN_CM, floors[:, below].max(axis=1))
+        candidate = _standing_out(size[:, None], large[:, None], JUMP_THRESHOLD)[:, 0]
+        with np.errstate(invalid="ignore"):  # the step itself, not the echoes either side of it, and a lone one
+            candidate[1:-1] &= (size[1:-1] >= size[:-2]) & (size[1:-1] >= size[2:])
+            candidate[1:-1] &= np.maximum(np.abs(turn[:-2]), np.abs(turn[2:])) <= TWIST_LONE * np.abs(turn[1:-1])
+        for a, b in _pairs(
+            np.flatnonzero(candidate),
+            FLIP_MOST_FRAMES,
+            lambda a, b, e=entry: abs(_wrapped(e[a] + e[b])) <= JUMP_RETURN * max(abs(e[a]), abs(e[b])),
+        ):
+            out[a + 1 : b + 1, below] = True
+    return out
+
+
+def _wrapped(angle: float) -> float:
+    """``angle`` (radians) in [-pi, pi): a turn of nearly half a circle reads either way, so one back
+    by the same angle may read as another the same way."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _twists(
+    top: npt.NDArray, bottom: npt.NDArray, below: npt.NDArray
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """(steps,) the signed turn (radians) of the joints ``below`` (frames, k, 3) about the axis from
+    ``top`` to ``bottom`` (frames, 3) between frames, the axis's own swing taken out (each frame's
+    offsets carried to the next axis by the least rotation), and (steps,) the largest radius about the
+    axis the joints keep over the step (NaN where none is seen)."""
+    axis = bottom - top
+    with np.errstate(invalid="ignore", divide="ignore"):
+        axis = axis / lengths(axis)[:, None]
+    offsets = below - bottom[:, None]
+    radial = offsets - np.einsum("fkc,fc->fk", offsets, axis)[..., None] * axis[:, None]  # off the axis
+    a, b = axis[:-1], axis[1:]
+    swing, cosine = np.cross(a, b), np.einsum("fc,fc->f", a, b)
+    before = radial[:-1]  # carried by the rotation that takes a to b (Rodrigues, unnormalised axis)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        carried = (
+            before * cosine[:, None, None]
+            + np.cross(swing[:, None], before)
+            + swing[:, None] * (np.einsum("fc,fkc->fk", swing, before) / (1 + cosine)[:, None])[..., None]
+        )
+    after = radial[1:]
+    sine = np.einsum("fkc,fc->f", np.nan_to_num(np.cross(carried, after)), b)
+    turn = np.arctan2(sine, np.einsum("fkc,fkc->f", np.nan_to_num(carried), np.nan_to_num(after)))
+    r = lengths(radial)
+    kept = np.fmin(r[:-1], r[1:])
+    kept[~(np.isfinite(r[:-1]) & np.isfinite(r[1:]))] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a step with no joint seen: NaN
+        return turn, np.nanmax(kept, axis=1)
+
+
+def _pairs(steps: npt.NDArray[np.int64], most_frames: int, undoes):
+    """(entry, exit) pairs among the sorted ``steps``: each entry with the first later step, 2 to
+    ``most_frames`` after it, that ``undoes(entry, exit)``; the next entry after that exit."""
+    k = 0
+    while k < len(steps):
+        a = steps[k]
+        later = steps[(steps >= a + 2) & (steps <= a + most_frames)]
+        back = [b for b in later if undoes(a, b)]
+        if back:
+            yield a, back[0]
+            k = int(np.searchsorted(steps, back[0], side="right"))
+        else:
+            k += 1
+
+
 def _stepped_off(
     values, fps, cm_per_unit, noise_floor_cm, most_frames, neighbours, power, stretch=None
 ) -> npt.NDArray[np.bool_]:
@@ -497,19 +602,12 @@ def _stepped_off(
         if neighbours is not None:  # only the steps its neighbours do not share
             taken = np.nan_to_num(size[np.ix_(steps, neighbours[j])])  # a neighbour not seen takes none of it
             steps = steps[np.all(taken <= JUMP_SHARED * size[steps, j][:, None], axis=1)]
-        k = 0
-        while k < len(steps):
-            a = steps[k]
-            later = steps[(steps >= a + 2) & (steps <= a + most_frames)]
-            back = [
-                b for b in later
-                if lengths(step[a, j] + step[b, j]) <= JUMP_RETURN * max(size[a, j], size[b, j])
-            ]  # fmt: skip
-            if back:
-                out[a + 1 : back[0] + 1, j] = True
-                k = int(np.searchsorted(steps, back[0], side="right"))
-            else:
-                k += 1
+        for a, b in _pairs(
+            steps,
+            most_frames,
+            lambda a, b, j=j: lengths(step[a, j] + step[b, j]) <= JUMP_RETURN * max(size[a, j], size[b, j]),
+        ):
+            out[a + 1 : b + 1, j] = True
     return out
 
 
@@ -527,6 +625,7 @@ def find_faults(
     below = descendants().astype(np.float32)  # a float product: BLAS (integer products are not), exact for 0 and 1
     spins = (spinning_bones(joint_positions, fps, cm_per_unit, floor).astype(np.float32) @ below) > 0
     flips = (flipped_bones(joint_positions, fps, cm_per_unit, floor).astype(np.float32) @ below) > 0  # and below it
+    flips |= twisted_limbs(joint_positions, cm_per_unit, floor)
     return {
         "fast": fault_spans(fast_joints(joint_positions, fps, cm_per_unit, floor), margin, span),
         "spins": fault_spans(spins, margin, span) | widened(flips, FAULT_STEP_MARGIN_FRAMES),

@@ -7,7 +7,15 @@ import pytest
 from eld_blender.core.cleanup import detect_faults, fault_counts, fault_runs
 from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.corruption import FAULT_VISIBLE_CM, add_joint_jumps, add_limb_flips, add_limb_swaps, fault_places
-from eld_blender.core.detect import FAULT_KINDS, FAULT_SPEED_MPS, descendants, fault_spans, find_faults
+from eld_blender.core.detect import (
+    FAULT_KINDS,
+    FAULT_SPEED_MPS,
+    descendants,
+    fault_spans,
+    find_faults,
+    joint_major,
+    twisted_limbs,
+)
 from eld_blender.core.jointset import MODEL_JOINTS, MODEL_PARENTS
 from eld_blender.core.normalize import bone_lengths
 from eld_blender.core.protocols import FAULT_PROTOCOLS, positions_at_rate, protocol_faults, take_seed
@@ -80,6 +88,81 @@ def test_a_jump_that_stretches_its_bones_is_found_at_low_rates(takes, fps):
             others[frame - 1 : frame + 7, j] = False  # the jump and its step margin
         found = {MODEL_JOINTS[j]: fault_runs(others[:, j]) for j in np.flatnonzero(others.any(axis=0))}
         assert not others.any(), (name, found)
+
+
+@pytest.mark.parametrize("fps", [24.0, 30.0])
+def test_a_limb_flipped_longer_than_a_kick_is_found_at_low_rates(takes, fps):
+    """At 24 and 30 fps a flip's bone step is no larger than a kick's, and one held longer than 0.4 s
+    cannot be paired by it; turned about the thigh or upper arm and back by the same angle, it is
+    found: the left leg below the knee turned 120 degrees for 15 frames and the right hand -100
+    degrees for 12, on 0.5 cm of jitter, are found on every frame of every take, the twist finder
+    marking those frames and no others."""
+    from eld_blender.core.corruption import add_jitter_cm
+    from eld_blender.core.rotations import axis_angle_to_matrix
+
+    rng = np.random.default_rng(3)
+    for name in TEST_TAKES:
+        truth = positions_at_rate(takes[name], fps)
+        noisy = add_jitter_cm(truth, 0.5, rng)
+        flips = [(("lThigh", "lShin", "lFoot", "lFoot_end"), len(truth) // 4, 15, 120.0),
+                 (("rShldr", "rForeArm", "rHand", "rHand_end"), len(truth) // 2, 12, -100.0)]  # fmt: skip
+        made = np.zeros(truth.shape[:2], bool)
+        for names, frame, count, degrees in flips:
+            top, middle, *below = [MODEL_JOINTS.index(n) for n in names]
+            span = slice(frame, frame + count)
+            axis = noisy[span, middle] - noisy[span, top]
+            turn = axis_angle_to_matrix(axis / lengths(axis)[:, None], np.full(count, np.radians(degrees)))
+            pivot = noisy[span, middle][:, None]
+            noisy[span, below] = np.einsum("fij,fkj->fki", turn, noisy[span, below] - pivot) + pivot
+            made[span, below] = True
+        spins = find_faults(noisy, fps)["spins"]
+        assert spins[made].all(), (
+            name,
+            {MODEL_JOINTS[j]: fault_runs(spins[:, j]) for j in np.flatnonzero(made.any(0))},
+        )
+        twisted = twisted_limbs(joint_major(noisy))
+        np.testing.assert_array_equal(twisted, made, err_msg=name)
+
+
+@pytest.mark.parametrize("fps", [24.0, 30.0])
+def test_the_flip_suite_is_found_at_low_rates(takes, fps):
+    """The fault suite's flips (90-180 degrees for 5-20 frames, on 0.5 cm of jitter): at 24 and
+    30 fps at least 95% of their faulty joint-frames go in as missing, on the test subjects' takes."""
+    protocol = next(p for p in FAULT_PROTOCOLS if p.name == "flips")
+    hit = total = 0
+    for name in TEST_TAKES:
+        truth = positions_at_rate(takes[name], fps)
+        noisy, _, faults = protocol_faults(truth, protocol, take_seed(name, protocol))
+        found = detect_faults(noisy, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=fps)
+        hit += int((_flagged(found) & faults).sum())
+        total += int(faults.sum())
+    assert total > 100 and hit >= 0.95 * total, (hit, total)
+
+
+def test_two_solver_spins_a_moment_apart_are_not_one_flip(cmu_dir):
+    """05_16's right leg spins twice, 0.4 s apart, each turning for frames on end. Cleaned from the
+    1 cm jitter protocol at 24 fps, as the evaluation's second pass has it, its output is taken for a
+    twist nowhere outside the capture's glitches (an entry in one spin paired with an exit in the
+    other took the real motion between them)."""
+    from eld_blender.core.detect import FAULT_NOISE_MULTIPLE, local_jitter_cm
+    from eld_blender.core.protocols import PROTOCOLS, addon_denoise, addon_missing, protocol_corruption
+    from eld_blender.inference import load_model
+    from model_export.evaluate import glitches_at_rate
+
+    model, fps = load_model("eld"), 24.0
+    truth_120 = take_model_positions(cmu_dir / "05_16.bvh.gz")[0]
+    truth = positions_at_rate(truth_120, fps)
+    protocol = next(p for p in PROTOCOLS if p.name == "jitter1cm")
+    noisy, missing = protocol_corruption(truth, protocol, take_seed("05_16.bvh.gz", protocol))
+    rest = bone_lengths(truth[:1])[0]
+    once = addon_denoise(model, noisy, addon_missing(noisy, missing, model, rest, fps), rest, fps)
+    cm_per_unit = 1.0 / model.body_scale(rest)
+    positions = joint_major(once)
+    floor = FAULT_NOISE_MULTIPLE * local_jitter_cm(positions, fps, cm_per_unit)
+    twisted = twisted_limbs(positions, cm_per_unit, floor).any(axis=1)
+    glitches = glitches_at_rate(truth_120, fps)
+    assert glitches[36:46].all() and glitches[62:70].all()  # the two spins
+    assert not (twisted & ~glitches).any(), fault_runs(twisted & ~glitches)
 
 
 def test_faults_are_seeded_apart_and_move_what_they_say(takes):
