@@ -210,7 +210,7 @@ FLIP_MOST_S = 0.4
 FLIP_RATE_POWER = 1.5
 #: A twist: what hangs below a knee or elbow turned about the thigh or upper arm off its path, moving
 #: a joint at least TWIST_MIN_CM (the chord at the limb's radius) and JUMP_THRESHOLD robust deviations
-#: above the limb's own turns, and turned back by the same angle (within JUMP_RETURN of it) within
+#: above the limb's own steps, and turned back by the same angle (within JUMP_RETURN of it) within
 #: FLIP_MOST_FRAMES at any rate: paired by angle, a real fast turn seldom comes back as exactly, so
 #: this holds at 24 fps, where a kick's steps hide a flip's bone step (chosen on the training and
 #: validation subjects: docs/RESULTS.md, "Flips at low rates").
@@ -496,10 +496,10 @@ def twisted_limbs(
         below = np.array([MODEL_JOINTS.index(n) for n in below_names])
         turn, radius = _twists(joint_positions[:, top], joint_positions[:, bottom], joint_positions[:, below])
         entry = np.zeros_like(turn)
-        entry[1:-1] = turn[1:-1] - (turn[:-2] + turn[2:]) / 2  # a step off the path: its angle; elsewhere small
+        entry[1:-1] = _wrapped(turn[1:-1] - (turn[:-2] + turn[2:]) / 2)  # a step off the path: its angle
         # the least radius about the entry, which the turns beside it share (a leg kicking straight has none)
         radius = np.minimum(radius, np.minimum(np.r_[radius[1:], np.inf], np.r_[np.inf, radius[:-1]])) * cm_per_unit
-        size = 2 * radius * np.sin(np.minimum(np.abs(entry), np.pi) / 2)  # how far the turn moves the joints (cm)
+        size = 2 * radius * np.abs(np.sin(entry / 2))  # how far the turn moves the joints (cm)
         with np.errstate(invalid="ignore"):
             large = size >= np.maximum(TWIST_MIN_CM, floors[:, below].max(axis=1))
         candidate = _standing_out(size[:, None], large[:, None], JUMP_THRESHOLD)[:, 0]
@@ -515,9 +515,9 @@ def twisted_limbs(
     return out
 
 
-def _wrapped(angle: float) -> float:
-    """``angle`` (radians) in [-pi, pi): a turn of nearly half a circle reads either way, so one back
-    by the same angle may read as another the same way."""
+def _wrapped(angle):
+    """``angle`` (radians, or an array of them) in [-pi, pi): a turn of nearly half a circle reads
+    either way, so one back by the same angle may read as another the same way."""
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -536,15 +536,16 @@ def _twists(
     a, b = axis[:-1], axis[1:]
     swing, cosine = np.cross(a, b), np.einsum("fc,fc->f", a, b)
     before = radial[:-1]  # carried by the rotation that takes a to b (Rodrigues, unnormalised axis)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    after = radial[1:]
+    with np.errstate(invalid="ignore", divide="ignore"):  # an axis turned right round in a step: no turn read
         carried = (
             before * cosine[:, None, None]
             + np.cross(swing[:, None], before)
             + swing[:, None] * (np.einsum("fc,fkc->fk", swing, before) / (1 + cosine)[:, None])[..., None]
         )
-    after = radial[1:]
-    sine = np.einsum("fkc,fc->f", np.nan_to_num(np.cross(carried, after)), b)
-    turn = np.arctan2(sine, np.einsum("fkc,fkc->f", np.nan_to_num(carried), np.nan_to_num(after)))
+        sine = np.einsum("fkc,fc->f", np.nan_to_num(np.cross(carried, after), posinf=0.0, neginf=0.0), b)
+        carried = np.nan_to_num(carried, posinf=0.0, neginf=0.0)
+        turn = np.arctan2(sine, np.einsum("fkc,fkc->f", carried, np.nan_to_num(after)))
     r = lengths(radial)
     kept = np.fmin(r[:-1], r[1:])
     kept[~(np.isfinite(r[:-1]) & np.isfinite(r[1:]))] = np.nan

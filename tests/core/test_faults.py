@@ -92,9 +92,9 @@ def test_a_jump_that_stretches_its_bones_is_found_at_low_rates(takes, fps):
 
 @pytest.mark.parametrize("fps", [24.0, 30.0])
 def test_a_limb_flipped_longer_than_a_kick_is_found_at_low_rates(takes, fps):
-    """At 24 and 30 fps a flip's bone step is no larger than a kick's, and one held longer than 0.4 s
-    cannot be paired by it; turned about the thigh or upper arm and back by the same angle, it is
-    found: the left leg below the knee turned 120 degrees for 15 frames and the right hand -100
+    """At 24 and 30 fps a flip's bone step is no larger than a kick's, and the bone-step finder pairs
+    an entry and its exit only within 0.4 s; turned about the thigh or upper arm and back by the same
+    angle, a flip is found: the left leg below the knee turned 120 degrees for 15 frames and the right hand -100
     degrees for 12, on 0.5 cm of jitter, are found on every frame of every take, the twist finder
     marking those frames and no others."""
     from eld_blender.core.corruption import add_jitter_cm
@@ -137,6 +137,25 @@ def test_the_flip_suite_is_found_at_low_rates(takes, fps):
         hit += int((_flagged(found) & faults).sum())
         total += int(faults.sum())
     assert total > 100 and hit >= 0.95 * total, (hit, total)
+
+
+def test_a_kick_straightening_through_a_frame_is_no_flip(takes):
+    """A snap kick at 24 fps straightens the knee through one frame, where the foot has no radius
+    about the thigh and its turn reads as anything: with 0.5 cm of jitter and the spikes protocol's
+    20 cm spikes, nothing of the martial-arts takes is taken for a twist (the least radius about a
+    step, and a lone turn, each keep it out)."""
+    from eld_blender.core.detect import FAULT_NOISE_MULTIPLE, local_jitter_cm
+    from eld_blender.core.protocols import PROTOCOLS, protocol_corruption
+
+    protocol = next(p for p in PROTOCOLS if p.name == "spikes")
+    for name in FAST_TAKES:
+        truth = positions_at_rate(takes[name], 24.0)
+        noisy, missing = protocol_corruption(truth, protocol, take_seed(name, protocol))
+        found = detect_faults(noisy, missing, bone_lengths(truth[:1])[0], fps=None)
+        positions = joint_major(np.where((missing | found["spikes"])[..., None], np.nan, noisy))
+        floor = FAULT_NOISE_MULTIPLE * local_jitter_cm(positions, 24.0)
+        twisted = twisted_limbs(positions, 1.0, floor)
+        assert not twisted.any(), (name, fault_runs(twisted.any(axis=1)))
 
 
 def test_two_solver_spins_a_moment_apart_are_not_one_flip(cmu_dir):
