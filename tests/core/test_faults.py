@@ -51,15 +51,21 @@ def test_the_fault_suite_is_found(takes, fps, least):
     """Flips, swaps and jumps on 0.5 cm of jitter: at 120 fps at least 95% of their faulty
     joint-frames go in as missing (90% at 60 fps), on the test subjects' takes."""
     for protocol in FAULT_PROTOCOLS:
-        hit = total = 0
-        for name in TEST_TAKES:
-            truth = positions_at_rate(takes[name], fps)
-            noisy, _, faults = protocol_faults(truth, protocol, take_seed(name, protocol))
-            found = detect_faults(noisy, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=fps)
-            hit += int((_flagged(found) & faults).sum())
-            total += int(faults.sum())
+        hit, total = _suite_found(takes, protocol, fps)
         assert total > 50, protocol.name
         assert hit >= least * total, (protocol.name, hit, total)
+
+
+def _suite_found(takes, protocol, fps: float) -> tuple[int, int]:
+    """(found, all) faulty joint-frames of ``protocol``'s faults on the test takes at ``fps``."""
+    hit = total = 0
+    for name in TEST_TAKES:
+        truth = positions_at_rate(takes[name], fps)
+        noisy, _, faults = protocol_faults(truth, protocol, take_seed(name, protocol))
+        found = detect_faults(noisy, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=fps)
+        hit += int((_flagged(found) & faults).sum())
+        total += int(faults.sum())
+    return hit, total
 
 
 @pytest.mark.parametrize("fps", [24.0, 30.0])
@@ -128,14 +134,7 @@ def test_a_limb_flipped_longer_than_a_kick_is_found_at_low_rates(takes, fps):
 def test_the_flip_suite_is_found_at_low_rates(takes, fps):
     """The fault suite's flips (90-180 degrees for 5-20 frames, on 0.5 cm of jitter): at 24 and
     30 fps at least 95% of their faulty joint-frames go in as missing, on the test subjects' takes."""
-    protocol = next(p for p in FAULT_PROTOCOLS if p.name == "flips")
-    hit = total = 0
-    for name in TEST_TAKES:
-        truth = positions_at_rate(takes[name], fps)
-        noisy, _, faults = protocol_faults(truth, protocol, take_seed(name, protocol))
-        found = detect_faults(noisy, np.zeros(faults.shape, bool), bone_lengths(truth[:1])[0], fps=fps)
-        hit += int((_flagged(found) & faults).sum())
-        total += int(faults.sum())
+    hit, total = _suite_found(takes, next(p for p in FAULT_PROTOCOLS if p.name == "flips"), fps)
     assert total > 100 and hit >= 0.95 * total, (hit, total)
 
 
