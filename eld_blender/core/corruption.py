@@ -24,7 +24,7 @@ import logging
 import numpy as np
 import numpy.typing as npt
 
-from .jointset import MODEL_JOINTS, ROOT_JOINT
+from .jointset import LIMBS, MODEL_JOINTS, ROOT_JOINT
 from .rotations import axis_angle_to_matrix
 
 SEGMENT_FRAMES = 120
@@ -35,15 +35,7 @@ FAULT_VISIBLE_CM = 5.0
 FAULT_SPACING_FRAMES = 10
 FAULTS_PER_1000_FRAMES = 4.0
 #: (upper bone's start, its end, the joints below it) for each limb a flip turns
-FLIP_LIMBS = tuple(
-    tuple(MODEL_JOINTS.index(n) for n in names)
-    for names in (
-        ("rThigh", "rShin", "rFoot", "rFoot_end"),
-        ("lThigh", "lShin", "lFoot", "lFoot_end"),
-        ("rShldr", "rForeArm", "rHand", "rHand_end"),
-        ("lShldr", "lForeArm", "lHand", "lHand_end"),
-    )
-)
+FLIP_LIMBS = tuple(tuple(MODEL_JOINTS.index(n) for n in (top, middle, *below)) for top, middle, below in LIMBS)
 #: the joints a swap trades: below the hips, and below the shoulders
 SWAP_PAIRS = tuple(
     (tuple(MODEL_JOINTS.index("l" + n) for n in names), tuple(MODEL_JOINTS.index("r" + n) for n in names))

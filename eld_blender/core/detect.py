@@ -13,7 +13,7 @@ from math import comb
 import numpy as np
 import numpy.typing as npt
 
-from .jointset import MODEL_JOINTS, MODEL_PARENTS
+from .jointset import LIMBS, MODEL_JOINTS, MODEL_PARENTS
 from .normalize import bone_lengths
 from .rotations import lengths, squared_lengths
 
@@ -218,13 +218,6 @@ TWIST_MIN_CM = 15.0
 #: ... each a lone step: the turns either side of it at most this share of its own (a solver's spin
 #: turns for frames on end, and a flip's pairing across two of them takes the real motion between).
 TWIST_LONE = 0.5
-#: The limbs a twist turns: (the joint at the top of the axis, at its bottom, the joints turned about it)
-TWIST_LIMBS = (
-    ("rThigh", "rShin", ("rFoot", "rFoot_end")),
-    ("lThigh", "lShin", ("lFoot", "lFoot_end")),
-    ("rShldr", "rForeArm", ("rHand", "rHand_end")),
-    ("lShldr", "lForeArm", ("lHand", "lHand_end")),
-)
 #: A fault's entry and its exit at most this far apart (seconds) make one fault, every frame between
 #: missing (a longer pairing at low rates joins two solver spins across the real motion between them) ...
 FAULT_SPAN_S = 1 / 3
@@ -483,7 +476,7 @@ def flipped_bones(
 def twisted_limbs(
     joint_positions: npt.NDArray, cm_per_unit: float = 1.0, noise_floor_cm: npt.NDArray | float = 0.0
 ) -> npt.NDArray[np.bool_]:
-    """(frames, joints) True on the frames where the joints below a knee or elbow (TWIST_LIMBS) have
+    """(frames, joints) True on the frames where the joints below a knee or elbow (LIMBS) have
     turned about the thigh or upper arm off their path and back (see TWIST_*), the turn moving them
     more than their ``noise_floor_cm``."""
     n_frames, n_joints = joint_positions.shape[:2]
@@ -491,7 +484,7 @@ def twisted_limbs(
     if n_frames < 6:
         return out
     floors = np.broadcast_to(noise_floor_cm, (n_frames - 1, n_joints))
-    for top_name, axis_name, below_names in TWIST_LIMBS:
+    for top_name, axis_name, below_names in LIMBS:
         top, bottom = MODEL_JOINTS.index(top_name), MODEL_JOINTS.index(axis_name)
         below = np.array([MODEL_JOINTS.index(n) for n in below_names])
         turn, radius = _twists(joint_positions[:, top], joint_positions[:, bottom], joint_positions[:, below])
@@ -547,8 +540,7 @@ def _twists(
         carried = np.nan_to_num(carried, posinf=0.0, neginf=0.0)
         turn = np.arctan2(sine, np.einsum("fkc,fkc->f", carried, np.nan_to_num(after)))
     r = lengths(radial)
-    kept = np.fmin(r[:-1], r[1:])
-    kept[~(np.isfinite(r[:-1]) & np.isfinite(r[1:]))] = np.nan
+    kept = np.minimum(r[:-1], r[1:])  # NaN where either end is unseen
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # a step with no joint seen: NaN
         return turn, np.nanmax(kept, axis=1)

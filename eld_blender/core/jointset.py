@@ -74,6 +74,14 @@ ROOT_JOINT = 0
 LEFT_KNEE = MODEL_JOINTS.index("lShin")
 #: The 17 joints that move in the CMU BVH data (the others are end points).
 MOVING_JOINTS: tuple[str, ...] = tuple(n for n in MODEL_JOINTS if not n.endswith("_end"))
+#: Each leg and arm: (the joint at its top, its knee or elbow, the joints below that), the limbs a
+#: solver flips about the thigh or upper arm.
+LIMBS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
+    ("rThigh", "rShin", ("rFoot", "rFoot_end")),
+    ("lThigh", "lShin", ("lFoot", "lFoot_end")),
+    ("rShldr", "rForeArm", ("rHand", "rHand_end")),
+    ("lShldr", "lForeArm", ("lHand", "lHand_end")),
+)
 
 BONE_POINT_ENDS = ("head", "tail")
 
