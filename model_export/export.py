@@ -64,6 +64,7 @@ def metadata(checkpoint: dict, model_name: str) -> dict[str, str]:
         # optimiser steps and the last epoch's validation loss (checkpoints from before steps were kept: "")
         "eld.steps": str(sum(h["steps"] for h in history)) if all("steps" in h for h in history) else "",
         "eld.final_val_loss": str(history[-1]["val_loss"]) if history else "",
+        "eld.val_losses": json.dumps([float(h["val_loss"]) for h in history]),  # whether it converged
     }
 
 

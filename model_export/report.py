@@ -12,6 +12,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import onnx
 import torch
 
@@ -298,19 +299,41 @@ def _fast_motion_p995(idx: dict, types: list[str]) -> list[str]:
     return lines + [""]
 
 
+#: A run has converged when its validation loss is flat over the last FLAT_SHARE of its epochs: the
+#: lowest there at most FLAT_TOLERANCE below the loss at the epoch before them (issue 18's rule).
+FLAT_SHARE = 0.2
+FLAT_TOLERANCE = 0.02
+
+
+def flat_at_end(val_losses: list[float]) -> bool | None:
+    """Whether the validation loss stopped falling over the run's last epochs (FLAT_*); None for a run
+    too short to tell."""
+    tail = max(1, round(FLAT_SHARE * len(val_losses)))
+    if len(val_losses) <= tail:
+        return None
+    return min(val_losses[-tail:]) >= (1 - FLAT_TOLERANCE) * val_losses[-tail - 1]
+
+
 def _training_time(checkpoints: dict[str, dict]) -> list[str]:
     lines = [
         "## Training time per epoch (this 2-core CPU) beside the paper's Table 5 (an RTX 3070)",
         "",
-        "| model | windows per epoch | s/epoch here | epochs | paper s/epoch (ELD, BRA, ERD by motion) |",
-        "|---|---|---|---|---|",
+        "The median epoch (a run paused for other work has some epochs far longer). Flat: the validation",
+        f"loss over the last {FLAT_SHARE:.0%} of epochs at most {FLAT_TOLERANCE:.0%} below the epoch before them.",
+        "",
+        "| model | windows per epoch | s/epoch here | epochs | steps | final val loss | flat at the end "
+        "| paper s/epoch (ELD, BRA, ERD by motion) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     paper = "; ".join(f"{k} {v[0]}/{v[1]}/{v[2]}" for k, v in PAPER_EPOCH_S.items())
     for name, ck in checkpoints.items():
-        seconds = ck["epoch_seconds"]
+        seconds, losses = ck["epoch_seconds"], ck.get("val_losses") or []
         hop = ck["training"].get("hop") or TRAINING[ck["config_name"]]["hop"]
+        flat = {None: "-", True: "yes", False: "no"}[flat_at_end(losses)]
+        final = f"{losses[-1]:.5f}" if losses else "-"
         lines.append(
-            f"| {name} | windows every {hop} frames | {sum(seconds) / len(seconds):.1f} | {len(seconds)} | {paper} |"
+            f"| {name} | windows every {hop} frames | {float(np.median(seconds)):.1f} | {len(seconds)} "
+            f"| {ck.get('steps') or '-'} | {final} | {flat} | {paper} |"
         )
     return lines + [""]
 
@@ -633,7 +656,13 @@ def training_records() -> dict[str, dict]:
         path = Path("checkpoints") / f"{name}.pt"
         if path.exists():
             ck = torch.load(path, map_location="cpu", weights_only=False)
-            out[name] = dict(ck, epoch_seconds=[h["seconds"] for h in ck["history"]])
+            history = ck["history"]
+            out[name] = dict(
+                ck,
+                epoch_seconds=[h["seconds"] for h in history],
+                val_losses=[h["val_loss"] for h in history],
+                steps=sum(h.get("steps", 0) for h in history) or None,
+            )
             continue
         model = MODEL_PATHS[name]
         if not model.exists():
@@ -644,6 +673,8 @@ def training_records() -> dict[str, dict]:
                 config_name=meta["eld.config_name"],
                 training=json.loads(meta["eld.training"]),
                 epoch_seconds=json.loads(meta["eld.epoch_seconds"]),
+                val_losses=json.loads(meta.get("eld.val_losses", "[]")),
+                steps=int(meta["eld.steps"]) if meta.get("eld.steps") else None,
             )
     return out
 

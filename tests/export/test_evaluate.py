@@ -229,3 +229,21 @@ def test_the_second_pass_is_scored_outside_the_faults_it_repairs(cmu_dir):
     row = next(line for line in table.splitlines() if line.startswith("| 30 fps | 0."))
     assert row.endswith(f"| {outside['rmse_cm']:.3f} (dancing {outside['rmse_cm']:.3f}) | {repaired} of "
                         f"{every['frames']} |"), row  # fmt: skip
+
+
+def test_a_run_converged_only_when_its_last_fifth_of_epochs_stopped_falling():
+    """RESULTS' training table says whether each run converged: its validation loss over the last 20%
+    of epochs at most 2% below the epoch before them."""
+    from model_export import report
+
+    still_falling = [1.0 / (1 + e) for e in range(30)]  # 1/25 to 1/30: 17% down over the last six
+    assert report.flat_at_end(still_falling) is False
+    flat = [*still_falling[:24], *[still_falling[23] * 0.99] * 6]
+    assert report.flat_at_end(flat) is True
+    assert report.flat_at_end([0.5, 0.4, 0.395]) is True and report.flat_at_end([0.5, 0.3]) is False
+    assert report.flat_at_end([0.5]) is None  # too short to tell
+    lines = report._training_time(
+        {"bra": dict(config_name="bra", training={"hop": 4}, epoch_seconds=[10, 11, 900], val_losses=flat, steps=99)}
+    )
+    row = next(line for line in lines if line.startswith("| bra"))
+    assert row.split(" | ")[2:7] == ["11.0", "3", "99", f"{flat[-1]:.5f}", "yes"]  # the median epoch, not the mean

@@ -36,6 +36,8 @@ def test_export_parity_and_metadata(smoke_checkpoint, tmp_path):
     assert int(meta["eld.steps"]) == 3 and float(meta["eld.final_val_loss"]) > 0  # the smoke run's 3 steps
     seconds = json.loads(meta["eld.epoch_seconds"])  # RESULTS.md's training-time table reads these
     assert len(seconds) == len(torch.load(smoke_checkpoint, weights_only=False)["history"]) and min(seconds) > 0
+    losses = json.loads(meta["eld.val_losses"])  # ... and these, whether the run converged
+    assert len(losses) == len(seconds) and losses[-1] == float(meta["eld.final_val_loss"])
     # the smoke run trains the default: gaps filled along the chain of parents
     assert json.loads(meta["eld.pipeline"])["fill"] == "chain"
     # the add-on's loader reads it, and the dynamic batch axis takes any batch size
