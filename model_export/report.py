@@ -148,9 +148,11 @@ def _paper_ratios(idx: dict) -> list[str]:
         "The paper's units are not stated (its data is normalised), so methods are compared by ratio. "
         "Paper: ELD/BRA and ELD/ERD. Ours: eld/bra and eld_paper/bra (same RMSE or BLE cell).",
         "",
-        "| table | motion | setting | paper ELD/BRA | paper ELD/ERD | ours eld_paper/bra | ours eld/bra |",
-        "|---|---|---|---|---|---|---|",
+        "| table | motion | setting | paper ELD/BRA | paper ELD/ERD | ours eld_paper/bra | paper's order holds "
+        "| ours eld/bra |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    holds = {}  # table -> (cells where eld_paper is below bra, cells)
     for key, metric, prefix in (
         ("rmse_snr", "rmse_cm", "snr"),
         ("ble_snr", "ble_cm", "snr"),
@@ -163,9 +165,17 @@ def _paper_ratios(idx: dict) -> list[str]:
                 ours = {m: idx.get((p, motion, m), {}).get(metric) for m in LEARNED}
                 r1 = ours["eld_paper"] / ours["bra"] if ours["eld_paper"] and ours["bra"] else None
                 r2 = ours["eld"] / ours["bra"] if ours["eld"] and ours["bra"] else None
+                order = "-" if r1 is None else ("yes" if (r1 < 1) == (eld < bra) else "no")
+                if r1 is not None:
+                    below, cells = holds.get(key, (0, 0))
+                    holds[key] = (below + (r1 < 1), cells + 1)
                 lines.append(
-                    f"| {key} | {motion} | {setting} | {eld / bra:.2f} | {eld / erd:.2f} | {_fmt(r1)} | {_fmt(r2)} |"
+                    f"| {key} | {motion} | {setting} | {eld / bra:.2f} | {eld / erd:.2f} | {_fmt(r1)} | {order} "
+                    f"| {_fmt(r2)} |"
                 )
+    if holds:
+        counts = ", ".join(f"{key} {below} of {cells}" for key, (below, cells) in holds.items())
+        lines += ["", f"`eld_paper` below `bra` (the paper's ELD below its BRA in every cell): {counts}."]
     return lines + [""]
 
 

@@ -247,3 +247,21 @@ def test_a_run_converged_only_when_its_last_fifth_of_epochs_stopped_falling():
     )
     row = next(line for line in lines if line.startswith("| bra"))
     assert row.split(" | ")[2:7] == ["11.0", "3", "99", f"{flat[-1]:.5f}", "yes"]  # the median epoch, not the mean
+
+
+def test_the_report_says_where_the_papers_order_holds():
+    """'Against the paper' marks each cell where eld_paper against bra keeps the paper's ELD-below-BRA
+    order, and counts them per table."""
+    from model_export import report
+
+    records = [
+        dict(protocol="snr10", motion_type=motion, method=method, rmse_cm=rmse, ble_cm=1.0, fps=120.0)
+        for motion, paper_rmse in (("boxing", 2.0), ("walking", 4.0))
+        for method, rmse in (("eld_paper", paper_rmse), ("bra", 3.0), ("eld", 1.5))
+    ]
+    lines = report._paper_ratios(report._index(records))
+    assert "| rmse_snr | boxing | 10 | 0.89 | 0.83 | 0.67 | yes | 0.50 |" in lines
+    assert "| rmse_snr | walking | 10 | 0.74 | 0.66 | 1.33 | no | 0.50 |" in lines
+    assert "| ble_snr | boxing | 10 | 0.94 | 0.75 | 1.00 | no | 1.00 |" in lines  # equal is not below
+    counts = "rmse_snr 1 of 2, ble_snr 0 of 2"
+    assert lines[-2] == f"`eld_paper` below `bra` (the paper's ELD below its BRA in every cell): {counts}."
