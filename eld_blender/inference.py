@@ -22,7 +22,7 @@ import numpy.typing as npt
 from .core.blocks import frame_blocks, map_blocks
 from .core.detect import correction_gate, jitter_cm, jitter_gate
 from .core.feet import hold_feet
-from .core.geometry import project_bone_lengths
+from .core.geometry import place_lost_knees, project_bone_lengths
 from .core.jointset import MODEL_JOINTS
 from .core.normalize import body_scale
 from .core.options import SHIPPED_MODELS
@@ -159,7 +159,8 @@ class Denoiser:
     def _finish(self, cleaned, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths):
         """The seen joints moved ``share`` of the way to the model's ``cleaned``, the guessed ones kept
         joined to them (the offset the seen ones keep from the model carried across their frames),
-        then rest bone lengths."""
+        then rest bone lengths, and a knee lost between frames where it was seen turned as it was there
+        (core.geometry.place_lost_knees)."""
         if share < 1.0:
             offset = fill_missing(positions - cleaned, guessed, "interpolate")  # at the seen frames: what is not taken
             guesses = cleaned + (1.0 - share) * np.where(np.isfinite(offset), offset, 0.0)
@@ -172,7 +173,7 @@ class Denoiser:
             projected[block] = project_bone_lengths(cleaned[block], rest, free=guessed[block])
 
         map_blocks(project, frame_blocks(len(cleaned), self.threads), self.threads)
-        return projected
+        return place_lost_knees(projected, guessed, rest)
 
 
 def _settings_from_metadata(meta: dict[str, str], path: str) -> PipelineSettings:

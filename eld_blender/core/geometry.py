@@ -1,6 +1,8 @@
 """Geometry the add-on needs, vectorised over frames (pure numpy).
 
 * :func:`project_bone_lengths` puts each joint back at its rest distance from its parent.
+* :func:`place_lost_knees` puts a knee lost between frames where it was seen where its thigh and
+  shin place it, turned about the hip-ankle line as in those frames.
 * :func:`solve_pose` turns cleaned joint positions back into bone rotations and a root location,
   starting from the original pose so that what positions cannot say (a bone's twist about its
   own axis, bones that no model joint pins down) stays as it was.
@@ -13,7 +15,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from .jointset import MODEL_PARENTS, ROOT_JOINT, ResolvedJointMap
+from .contacts import FOOT_POINTS, UP
+from .feet import two_bone_ik
+from .jointset import LIMBS, MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT, ResolvedJointMap
 from .rotations import (
     euler_to_matrix,
     lengths,
@@ -31,6 +35,17 @@ from .skeleton import Motion, Skeleton, forward_kinematics, tail_positions
 RELAX_SWEEPS = 5
 #: How far a seen joint moves, against a missing one (1): almost not at all.
 SEEN_SHARE = 1e-3
+#: (hip, knee, ankle) of each leg, for :func:`place_lost_knees`. Only legs: an arm's turn about its
+#: shoulder-wrist line, carried across a gap, is further off than the model's guess of it
+#: (docs/RESULTS.md, "Lost knees").
+KNEE_CHAINS = tuple(
+    (MODEL_JOINTS.index(top), MODEL_JOINTS.index(middle), MODEL_JOINTS.index(below[0]))
+    for top, middle, below in LIMBS
+    if top.endswith("Thigh")
+)
+#: The way the body faces, off the hip-ankle line, gives the turn about it its zero; a leg pointing
+#: within this (sine) of it gives none, and its knee is left as it is.
+FACING_LEAST_SINE = 0.2
 
 
 def project_bone_lengths(
@@ -89,6 +104,59 @@ def project_bone_lengths(
         unit = direction / np.where(usable, norm, 1.0)
         out[j] = np.where(usable, out[p] + unit * rest_lengths[j], source[j])
     return np.swapaxes(out, 0, 1)
+
+
+def place_lost_knees(
+    joint_positions: npt.NDArray,  # (frames, joints, 3) cleaned, Y up
+    lost: npt.NDArray[np.bool_],  # (frames, joints) the joints that were missing (guessed)
+    rest_lengths: npt.NDArray,  # (joints,) distance to the parent
+) -> npt.NDArray[np.float64]:
+    """The positions with each knee that was lost while its hip and ankle were seen put where its
+    thigh and shin of ``rest_lengths`` place it, turned about the hip-ankle line by the angle of the
+    frames where it was seen, carried across the gap on the straight line (held past the take's first
+    and last seen frame). The angle is measured from the way the body faces. A knee seen in no frame
+    stays where it is: the way the body faces alone puts it further off than the model's guess
+    (docs/RESULTS.md, "Lost knees"). Vectorised over frames."""
+    out = np.array(joint_positions, dtype=np.float64)
+    lost = np.asarray(lost, dtype=bool) | ~np.all(np.isfinite(out), axis=-1)
+    frames, facing = np.arange(len(out)), None
+    for hip, knee, ankle in KNEE_CHAINS:
+        gone = lost[:, knee] & ~lost[:, hip] & ~lost[:, ankle]
+        thigh, shin = float(rest_lengths[knee]), float(rest_lengths[ankle])
+        if not gone.any() or lost[:, knee].all() or not (thigh > 0 and shin > 0):
+            continue
+        if facing is None:
+            facing = _facing(out)
+        axis = out[:, ankle] - out[:, hip]
+        axis /= np.maximum(lengths(axis), 1e-9)[:, None]
+        forward = facing - np.sum(facing * axis, axis=-1, keepdims=True) * axis
+        size = lengths(forward)
+        forward /= np.maximum(size, 1e-9)[:, None]
+        side = np.cross(axis, forward)
+        offset = np.nan_to_num(out[:, knee] - out[:, hip])
+        angle = np.arctan2(np.sum(offset * side, axis=-1), np.sum(offset * forward, axis=-1))
+        sampled = ~lost[:, knee] & ~lost[:, hip] & ~lost[:, ankle] & (size >= FACING_LEAST_SINE)
+        placeable = np.flatnonzero(gone & (size >= FACING_LEAST_SINE))
+        if not sampled.any() or not len(placeable):
+            continue
+        swivel = np.interp(placeable, frames[sampled], np.unwrap(angle[sampled]))[:, None]
+        bend = np.cos(swivel) * forward[placeable] + np.sin(swivel) * side[placeable]
+        top, bottom = out[placeable, hip], out[placeable, ankle]
+        ones = np.ones(len(placeable))
+        out[placeable, knee] = two_bone_ik(top, top + bend, bottom, thigh * ones, shin * ones, bend)[0]
+    return out
+
+
+def _facing(joint_positions: npt.NDArray) -> npt.NDArray[np.float64]:
+    """(frames, 3) the way the body faces, of length 1: level, across the hips, on the side the toes point to."""
+    left, right = MODEL_JOINTS.index("lThigh"), MODEL_JOINTS.index("rThigh")
+    across = joint_positions[:, left] - joint_positions[:, right]
+    up = np.zeros(3)
+    up[UP] = 1.0
+    facing = np.cross(across, up)
+    facing /= np.maximum(lengths(facing), 1e-9)[:, None]
+    toes = sum(joint_positions[:, toe] - joint_positions[:, ankle] for ankle, toe in FOOT_POINTS.values())
+    return -facing if np.nansum(facing * toes) < 0 else facing
 
 
 def _controlled_targets(skeleton: Skeleton, head_target_of: dict[int, list[int]]) -> dict[int, list[int]]:

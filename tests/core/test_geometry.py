@@ -6,7 +6,13 @@ import pytest
 from eld_blender.core.bvh import read_bvh
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.corruption import add_jitter_cm
-from eld_blender.core.geometry import mode_to_rotations, project_bone_lengths, rotations_to_mode, solve_pose
+from eld_blender.core.geometry import (
+    mode_to_rotations,
+    place_lost_knees,
+    project_bone_lengths,
+    rotations_to_mode,
+    solve_pose,
+)
 from eld_blender.core.jointset import CMU_BVH_JOINT_MAP, MODEL_JOINTS, skeleton_model_positions
 from eld_blender.core.metrics import rmse_cm
 from eld_blender.core.normalize import bone_lengths
@@ -215,3 +221,76 @@ def test_relaxation_leaves_nan_joints_alone():
     assert np.isnan(out[7, 5]).all() and np.isfinite(np.delete(out, 5, axis=1)).all()
     lengths = bone_lengths(out)
     np.testing.assert_allclose(lengths[:7, 1:], 10.0, atol=1e-9)  # the other frames: every bone at rest
+
+
+def _turned_about(point, top, bottom, degrees):
+    """``point`` (frames, 3) turned about the line from ``top`` to ``bottom`` (Rodrigues)."""
+    axis = (bottom - top) / np.linalg.norm(bottom - top, axis=-1, keepdims=True)
+    v, angle = point - top, np.radians(degrees)
+    along = np.sum(v * axis, axis=-1, keepdims=True) * axis
+    return top + along + (v - along) * np.cos(angle) + np.cross(axis, v) * np.sin(angle)
+
+
+@pytest.mark.parametrize("take", ["02_01.bvh", "135_martial-acrnn04.bvh.gz"])
+def test_a_knee_lost_between_seen_frames_turns_as_it_did_there(cmu_dir, take):
+    """A model's guess for a lost knee turned 50 degrees about the hip-ankle line (a half-second
+    gap on a walk and on a martial-arts take) is put back where the thigh and shin place it at the
+    turn of the frames either side: near the truth, the bone lengths kept, nothing else moved."""
+    motion, t, r = _take(cmu_dir, take)
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)[:600]
+    rest = bone_lengths(truth[:1])[0]
+    hip, knee, ankle = (MODEL_JOINTS.index(n) for n in ("lThigh", "lShin", "lFoot"))
+    lost = np.zeros(truth.shape[:2], bool)
+    lost[200:260, knee] = True
+    guessed = truth.copy()
+    guessed[lost[:, knee], knee] = _turned_about(truth[200:260, knee], truth[200:260, hip], truth[200:260, ankle], 50)
+    placed = place_lost_knees(guessed, lost, rest)
+    off, before = (
+        rmse_cm(placed[200:260, [knee]], truth[200:260, [knee]]),
+        rmse_cm(guessed[200:260, [knee]], truth[200:260, [knee]]),
+    )
+    assert before > 8 and off < 1.5 and off < 0.15 * before, (off, before)  # measured 0.93, 0.92 of 9.4, 12.6 cm
+    np.testing.assert_allclose(
+        bone_lengths(placed)[200:260, [knee, ankle]], np.broadcast_to(rest[[knee, ankle]], (60, 2)), atol=1e-6
+    )
+    assert np.array_equal(np.delete(placed, knee, axis=1), np.delete(guessed, knee, axis=1))
+    assert np.array_equal(placed[~lost[:, knee], knee], guessed[~lost[:, knee], knee])
+
+
+def test_a_knee_is_left_as_guessed_where_it_was_never_seen_or_its_ankle_is_lost(cmu_dir):
+    """No seen frame to carry the turn from, or no seen ankle to place it against: the guess stays."""
+    motion, t, r = _take(cmu_dir, "02_01.bvh")
+    truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)[:300]
+    rest = bone_lengths(truth[:1])[0]
+    knee, ankle = MODEL_JOINTS.index("lShin"), MODEL_JOINTS.index("lFoot")
+    guessed = truth + np.random.default_rng(3).normal(size=truth.shape)
+    never = np.zeros(truth.shape[:2], bool)
+    never[:, knee] = True
+    assert np.array_equal(place_lost_knees(guessed, never, rest), guessed)
+    with_ankle = np.zeros(truth.shape[:2], bool)
+    with_ankle[100:150, [knee, ankle]] = True
+    assert np.array_equal(place_lost_knees(guessed, with_ankle, rest), guessed)
+    elbow = np.zeros(truth.shape[:2], bool)
+    elbow[100:150, MODEL_JOINTS.index("lForeArm")] = True  # arms keep the model's guess (see KNEE_CHAINS)
+    assert np.array_equal(place_lost_knees(guessed, elbow, rest), guessed)
+
+
+@pytest.mark.parametrize("fps, most_cm", [(30.0, 1.5), (120.0, 0.8)])  # measured 1.17 and 0.60 (2.05, 0.63 before)
+def test_the_cleanup_turns_a_lost_knee_as_the_frames_either_side_do(cmu_dir, fps, most_cm):
+    """The add-on's cleanup of a walk with 1 cm jitter and the knee lost for half a second: the
+    knee it gives back is where place_lost_knees puts it, within ``most_cm`` of the truth."""
+    from eld_blender.core.cmu import take_model_positions
+    from eld_blender.core.protocols import positions_at_rate
+    from eld_blender.inference import load_model
+
+    truth, _ = take_model_positions(cmu_dir / "02_01.bvh")
+    truth = positions_at_rate(truth, fps)
+    rest = bone_lengths(truth[:1])[0]
+    knee = MODEL_JOINTS.index("lShin")
+    noisy = add_jitter_cm(truth, 1.0, np.random.default_rng(0))
+    lost = np.zeros(truth.shape[:2], bool)
+    lost[int(fps) : int(fps) + int(fps / 2), knee] = True
+    noisy[lost] = np.nan
+    cleaned, share, _ = load_model("eld").gated_denoise(noisy, lost, rest, fps=fps)
+    assert share == 1.0 and np.abs(place_lost_knees(cleaned, lost, rest) - cleaned).max() < 1e-9
+    assert rmse_cm(cleaned[lost[:, knee]][:, [knee]], truth[lost[:, knee]][:, [knee]]) < most_cm
