@@ -8,7 +8,8 @@
 A long run can be spread over sittings: after every epoch the run's whole state (weights, optimiser,
 schedules, random streams, history) is saved beside ``--out`` as ``<out>.progress``; ``--budget-s``
 stops after the first epoch that ends past it, and ``--resume`` goes on from there as if the run
-had not stopped (the same weights as one run, on the same thread count).
+had not stopped (the same weights as one run, on the same thread count). A run without a cosine
+schedule may be resumed with more ``--epochs`` than it began with, when its loss has not flattened.
 
 Corruption is sampled on the fly (jitter over a range of SNR and sigma, gaps, occlusions, spikes),
 so every epoch sees new noise on the same clean windows. The loss is the paper's eq. 4:
@@ -335,9 +336,15 @@ def train(args: argparse.Namespace) -> dict | None:
     if args.resume and os.path.exists(progress):
         state = torch.load(progress, map_location="cpu", weights_only=False)
         now = _run(args)
-        if state["run"] != now:
-            changed = sorted(k for k in state["run"].keys() | now.keys() if state["run"].get(k) != now.get(k))
-            raise SystemExit(f"{progress} is another run's (it differs in {changed}): remove it, or resume that run")
+        changed = sorted(k for k in state["run"].keys() | now.keys() if state["run"].get(k) != now.get(k))
+        before = state["run"].get("epochs") or (1 if args.smoke else choices["epochs"])
+        # a run whose loss has not flattened goes on for more epochs: its rates do not depend on how many
+        longer = changed == ["epochs"] and epochs > before and scheduler is None
+        if changed and not longer:
+            why = " (a cosine schedule is fixed by its epochs)" if changed == ["epochs"] and scheduler else ""
+            raise SystemExit(
+                f"{progress} is another run's (it differs in {changed}{why}): remove it, or resume that run"
+            )
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         for schedule, key in ((scheduler, "scheduler"), (epoch_scheduler, "epoch_scheduler")):

@@ -180,3 +180,21 @@ def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu
     assert [h["val_loss"] for h in split["history"]] == [h["val_loss"] for h in whole["history"]]
     for name, weights in whole["state_dict"].items():
         assert torch.equal(split["state_dict"][name], weights), name
+
+
+def test_a_run_without_a_cosine_schedule_goes_on_for_more_epochs(cmu_dir, tmp_path, capsys):
+    """A run whose loss has not flattened by its last epochs is resumed with more of them (eld_paper's
+    constant rate); a cosine schedule, fixed by the run's length, refuses."""
+    for config, refused in (("eld", True), ("eld_paper", False)):
+        base = ["--smoke", "--config", config, "--data-dir", str(cmu_dir), "--threads", "1"]
+        out = tmp_path / f"{config}.pt"
+        assert train.train(train.parse_args([*base, "--epochs", "2", "--out", str(out), "--budget-s", "0.001"])) is None
+        longer = train.parse_args([*base, "--epochs", "3", "--out", str(out), "--resume"])
+        if refused:
+            with pytest.raises(SystemExit, match=r"differs in \['epochs'\] \(a cosine schedule"):
+                train.train(longer)
+            continue
+        capsys.readouterr()
+        run = train.train(longer)
+        assert "after epoch 1 of 3" in capsys.readouterr().out
+        assert [h["epoch"] for h in run["history"]] == [1, 2, 3] and run["training"]["epochs"] == 3
