@@ -104,12 +104,12 @@ class Denoiser:
             return positions.copy(), 0.0, level  # nothing to fill and nothing to remove: no model run
         raw = self._model_positions(positions, missing_mask, rest_lengths_cm, fps)
         cm_per_unit = 1.0 / self.body_scale(rest_lengths_cm)
-        full = self._finish(raw, positions, guessed, 1.0, rest_lengths_cm, enforce_bone_lengths)
+        full = self._finish(raw, positions, guessed, 1.0, rest_lengths_cm, enforce_bone_lengths, fps)
         correction = np.where(guessed[..., None], np.nan, positions - full)
         share = min(share, correction_gate(jitter_cm(correction, cm_per_unit)))
         cleaned = full
         if share < 1.0:
-            cleaned = self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths)
+            cleaned = self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths, fps)
         if keep_foot_contacts:
             cleaned = self.hold_feet(cleaned, share, rest_lengths_cm, fps, level)
         return cleaned, share, level
@@ -142,7 +142,7 @@ class Denoiser:
         if share <= 0.0 and not guessed.any():
             return positions.copy()  # nothing to fill and nothing to remove: no model run
         raw = self._model_positions(positions, missing_mask, rest_lengths_cm, fps)
-        return self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths)
+        return self._finish(raw, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths, fps)
 
     @staticmethod
     def _prepared(joint_positions, missing_mask) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
@@ -156,7 +156,7 @@ class Denoiser:
             positions, missing_mask, self.run_windows, self.settings, scale, threads=self.threads, fps=fps
         )
 
-    def _finish(self, cleaned, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths):
+    def _finish(self, cleaned, positions, guessed, share, rest_lengths_cm, enforce_bone_lengths, fps=None):
         """The seen joints moved ``share`` of the way to the model's ``cleaned``, the guessed ones kept
         joined to them (the offset the seen ones keep from the model carried across their frames),
         then rest bone lengths, and a knee lost between frames where it was seen turned as it was there
@@ -173,7 +173,7 @@ class Denoiser:
             projected[block] = project_bone_lengths(cleaned[block], rest, free=guessed[block])
 
         map_blocks(project, frame_blocks(len(cleaned), self.threads), self.threads)
-        return place_lost_knees(projected, guessed, rest)
+        return place_lost_knees(projected, guessed, rest, self.settings.fps if fps is None else fps)
 
 
 def _settings_from_metadata(meta: dict[str, str], path: str) -> PipelineSettings:

@@ -46,6 +46,12 @@ KNEE_CHAINS = tuple(
 #: The way the body faces, off the hip-ankle line, gives the turn about it its zero; a leg pointing
 #: within this (sine) of it gives none, and its knee is left as it is.
 FACING_LEAST_SINE = 0.2
+#: A seen knee gives its turn only where it is bent: its thigh at least this (sine) off the hip-ankle
+#: line (a straight leg's turn is its jitter's) ...
+KNEE_LEAST_BEND = 0.1
+#: ... and a lost one takes it at most this long (seconds) from the nearest frame that gave it: as
+#: far as it was measured (the middle of a 60-frame gap at 24 fps; further, the model's guess).
+KNEE_TURN_HELD_S = 2.5
 
 
 def project_bone_lengths(
@@ -110,13 +116,16 @@ def place_lost_knees(
     joint_positions: npt.NDArray,  # (frames, joints, 3) cleaned, Y up
     lost: npt.NDArray[np.bool_],  # (frames, joints) the joints that were missing (guessed)
     rest_lengths: npt.NDArray,  # (joints,) distance to the parent
+    fps: float = 120.0,
 ) -> npt.NDArray[np.float64]:
     """The positions with each knee that was lost while its hip and ankle were seen put where its
     thigh and shin of ``rest_lengths`` place it, turned about the hip-ankle line by the angle of the
-    frames where it was seen, carried across the gap on the straight line (held past the take's first
-    and last seen frame). The angle is measured from the way the body faces. A knee seen in no frame
-    stays where it is: the way the body faces alone puts it further off than the model's guess
-    (docs/RESULTS.md, "Lost knees"). Vectorised over frames."""
+    frames where it was seen bent (KNEE_LEAST_BEND), carried across the gap on the straight line
+    (held past the take's first and last such frame), up to KNEE_TURN_HELD_S from the nearest. The
+    angle is measured from the way the body faces. A knee seen in no frame stays where it is: the
+    way the body faces alone puts it further off than the model's guess (docs/RESULTS.md, "Lost
+    knees"); so does one whose hip and ankle are further apart than the two bones reach (not after
+    rest lengths). Vectorised over frames."""
     out = np.array(joint_positions, dtype=np.float64)
     lost = np.asarray(lost, dtype=bool) | ~np.all(np.isfinite(out), axis=-1)
     frames, facing = np.arange(len(out)), None
@@ -128,18 +137,27 @@ def place_lost_knees(
         if facing is None:
             facing = _facing(out)
         axis = out[:, ankle] - out[:, hip]
-        axis /= np.maximum(lengths(axis), 1e-9)[:, None]
+        reach = lengths(axis)
+        axis /= np.maximum(reach, 1e-9)[:, None]
         forward = facing - np.sum(facing * axis, axis=-1, keepdims=True) * axis
         size = lengths(forward)
         forward /= np.maximum(size, 1e-9)[:, None]
         side = np.cross(axis, forward)
         offset = np.nan_to_num(out[:, knee] - out[:, hip])
-        angle = np.arctan2(np.sum(offset * side, axis=-1), np.sum(offset * forward, axis=-1))
-        sampled = ~lost[:, knee] & ~lost[:, hip] & ~lost[:, ankle] & (size >= FACING_LEAST_SINE)
-        placeable = np.flatnonzero(gone & (size >= FACING_LEAST_SINE))
-        if not sampled.any() or not len(placeable):
+        across, ahead = np.sum(offset * side, axis=-1), np.sum(offset * forward, axis=-1)
+        bent = np.hypot(across, ahead) >= KNEE_LEAST_BEND * thigh
+        sampled = np.flatnonzero(~lost[:, knee] & ~lost[:, hip] & ~lost[:, ankle] & (size >= FACING_LEAST_SINE) & bent)
+        if not len(sampled):
             continue
-        swivel = np.interp(placeable, frames[sampled], np.unwrap(angle[sampled]))[:, None]
+        nearest = np.clip(np.searchsorted(sampled, frames), 1, len(sampled)) - 1  # the sampled frame before or at
+        apart = np.minimum(
+            np.abs(frames - sampled[nearest]), np.abs(sampled[np.minimum(nearest + 1, len(sampled) - 1)] - frames)
+        )
+        reachable = reach <= (thigh + shin) * (1 + 1e-9)
+        placeable = np.flatnonzero(gone & (size >= FACING_LEAST_SINE) & reachable & (apart <= KNEE_TURN_HELD_S * fps))
+        if not len(placeable):
+            continue
+        swivel = np.interp(placeable, sampled, np.unwrap(np.arctan2(across, ahead)[sampled]))[:, None]
         bend = np.cos(swivel) * forward[placeable] + np.sin(swivel) * side[placeable]
         top, bottom = out[placeable, hip], out[placeable, ankle]
         ones = np.ones(len(placeable))

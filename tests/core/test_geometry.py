@@ -7,6 +7,7 @@ from eld_blender.core.bvh import read_bvh
 from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
 from eld_blender.core.corruption import add_jitter_cm
 from eld_blender.core.geometry import (
+    KNEE_TURN_HELD_S,
     mode_to_rotations,
     place_lost_knees,
     project_bone_lengths,
@@ -258,7 +259,8 @@ def test_a_knee_lost_between_seen_frames_turns_as_it_did_there(cmu_dir, take):
 
 
 def test_a_knee_is_left_as_guessed_where_it_was_never_seen_or_its_ankle_is_lost(cmu_dir):
-    """No seen frame to carry the turn from, or no seen ankle to place it against: the guess stays."""
+    """No seen frame to carry the turn from (none, or only straight ones), or no seen ankle to place
+    it against: the guess stays. Further than KNEE_TURN_HELD_S from a seen frame, too."""
     motion, t, r = _take(cmu_dir, "02_01.bvh")
     truth = skeleton_model_positions(motion.skeleton, r, t, CMU_BVH_JOINT_MAP)[:300]
     rest = bone_lengths(truth[:1])[0]
@@ -270,9 +272,21 @@ def test_a_knee_is_left_as_guessed_where_it_was_never_seen_or_its_ankle_is_lost(
     with_ankle = np.zeros(truth.shape[:2], bool)
     with_ankle[100:150, [knee, ankle]] = True
     assert np.array_equal(place_lost_knees(guessed, with_ankle, rest), guessed)
+    straight = guessed.copy()  # seen only straight (the knee on the hip-ankle line): no turn to carry
+    straight[:, knee] = (straight[:, MODEL_JOINTS.index("lThigh")] + straight[:, ankle]) / 2
+    gap = np.zeros(truth.shape[:2], bool)
+    gap[100:150, knee] = True
+    straight[100:150, knee] = guessed[100:150, knee]
+    assert np.array_equal(place_lost_knees(straight, gap, rest), straight)
     elbow = np.zeros(truth.shape[:2], bool)
     elbow[100:150, MODEL_JOINTS.index("lForeArm")] = True  # arms keep the model's guess (see KNEE_CHAINS)
     assert np.array_equal(place_lost_knees(guessed, elbow, rest), guessed)
+    long = np.zeros(truth.shape[:2], bool)
+    long[10:, knee] = True  # seen in the first 10 frames only
+    placed = place_lost_knees(guessed, long, rest, fps=120.0)
+    held = int(KNEE_TURN_HELD_S * 120)
+    changed = np.flatnonzero(np.any(placed[:, knee] != guessed[:, knee], axis=-1))
+    assert changed.min() == 10 and 0.9 * held < changed.max() - 9 <= held  # some frames may give no facing
 
 
 @pytest.mark.parametrize("fps, most_cm", [(30.0, 1.5), (120.0, 0.8)])  # measured 1.17 and 0.60 (2.05, 0.63 before)
