@@ -8,8 +8,9 @@
 A long run can be spread over sittings: after every epoch the run's whole state (weights, optimiser,
 schedules, random streams, history) is saved beside ``--out`` as ``<out>.progress``; ``--budget-s``
 stops after the first epoch that ends past it, and ``--resume`` goes on from there as if the run
-had not stopped (the same weights as one run, on the same thread count). A run without a cosine
-schedule may be resumed with more ``--epochs`` than it began with, when its loss has not flattened.
+had not stopped (the same weights as one run, on the same thread count). The state is kept when
+the run is done, so that a run without a cosine schedule may be resumed with more ``--epochs`` than
+it began with, when its loss has not flattened; remove it to train the same run anew.
 
 Corruption is sampled on the fly (jitter over a range of SNR and sigma, gaps, occlusions, spikes),
 so every epoch sees new noise on the same clean windows. The loss is the paper's eq. 4:
@@ -336,8 +337,10 @@ def train(args: argparse.Namespace) -> dict | None:
     if args.resume and os.path.exists(progress):
         state = torch.load(progress, map_location="cpu", weights_only=False)
         now = _run(args)
-        changed = sorted(k for k in state["run"].keys() | now.keys() if state["run"].get(k) != now.get(k))
-        before = state["run"].get("epochs") or (1 if args.smoke else choices["epochs"])
+        before = state["run"].get("epochs") or (1 if args.smoke else choices["epochs"])  # 0: the config's own
+        changed = sorted(
+            k for k in state["run"].keys() | now.keys() if k != "epochs" and state["run"].get(k) != now.get(k)
+        ) + (["epochs"] if epochs != before else [])
         # a run whose loss has not flattened goes on for more epochs: its rates do not depend on how many
         longer = changed == ["epochs"] and epochs > before and scheduler is None
         if changed and not longer:
@@ -381,8 +384,8 @@ def train(args: argparse.Namespace) -> dict | None:
         )
         if best is None or val_rmse < best["val_rmse_cm"]:
             best = dict(history[-1], state_dict={k: v.detach().clone() for k, v in model.state_dict().items()})
+        _save_progress(progress, args, epoch, model, optimizer, scheduler, epoch_scheduler, rng, history, best)
         if epoch < epochs:
-            _save_progress(progress, args, epoch, model, optimizer, scheduler, epoch_scheduler, rng, history, best)
             if args.budget_s and time.time() - t0 >= args.budget_s:
                 print(f"stopped after epoch {epoch} of {epochs} ({time.time() - t0:.0f} s): go on with --resume",
                       flush=True)  # fmt: skip
@@ -403,9 +406,8 @@ def train(args: argparse.Namespace) -> dict | None:
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     torch.save(checkpoint, args.out)
-    for leftover in (progress, progress + ".tmp"):  # the run is done: a later --resume starts a new one
-        if os.path.exists(leftover):
-            os.remove(leftover)
+    if os.path.exists(progress + ".tmp"):  # the state itself is kept: a run may be lengthened (see the top)
+        os.remove(progress + ".tmp")
     print(
         f"saved {args.out} (best epoch {best['epoch']}, val RMSE {best['val_rmse_cm']:.2f} cm, "
         f"{np.mean([h['seconds'] for h in history]):.1f} s/epoch, total {time.time() - t0:.0f} s)",

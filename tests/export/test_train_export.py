@@ -162,7 +162,7 @@ def test_smoothnet_loss_is_l1_on_positions_plus_a_tenth_of_l1_on_accelerations()
 def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu_dir, tmp_path, capsys):
     """--budget-s stops after an epoch and keeps the run's state beside --out; --resume refuses a
     different run's state, and goes on with its own to the very weights and losses of one unbroken
-    run (the optimiser, schedules and random streams carried over), then clears the state."""
+    run (the optimiser, schedules and random streams carried over), keeping the state after it."""
     base = ["--smoke", "--config", "eld", "--data-dir", str(cmu_dir), "--epochs", "2", "--threads", "1"]
     whole = train.train(train.parse_args([*base, "--out", str(tmp_path / "whole.pt")]))
     out, progress = tmp_path / "split.pt", tmp_path / "split.pt.progress"
@@ -174,7 +174,7 @@ def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu
     split = train.train(train.parse_args([*base, "--out", str(out), "--resume", "--threads", "1"]))
     sitting = capsys.readouterr().out
     assert "after epoch 1 of 2" in sitting and "epoch   1 " not in sitting and "epoch   2 " in sitting, sitting
-    assert out.exists() and not progress.exists()
+    assert out.exists() and progress.exists()  # kept: the run may be lengthened
     assert split["training"] == whole["training"] | {"out": str(out)}  # exported as one run is
     assert [h["epoch"] for h in split["history"]] == [1, 2]
     assert [h["val_loss"] for h in split["history"]] == [h["val_loss"] for h in whole["history"]]
@@ -183,12 +183,13 @@ def test_a_run_stopped_by_its_budget_goes_on_with_resume_to_the_same_weights(cmu
 
 
 def test_a_run_without_a_cosine_schedule_goes_on_for_more_epochs(cmu_dir, tmp_path, capsys):
-    """A run whose loss has not flattened by its last epochs is resumed with more of them (eld_paper's
-    constant rate); a cosine schedule, fixed by the run's length, refuses."""
+    """A run whose loss has not flattened by its last epoch is resumed, done, with more epochs
+    (eld_paper's constant rate), to the weights of one unbroken run that long; ``--epochs 0`` is the
+    config's own number. A cosine schedule, fixed by the run's length, refuses."""
     for config, refused in (("eld", True), ("eld_paper", False)):
         base = ["--smoke", "--config", config, "--data-dir", str(cmu_dir), "--threads", "1"]
         out = tmp_path / f"{config}.pt"
-        assert train.train(train.parse_args([*base, "--epochs", "2", "--out", str(out), "--budget-s", "0.001"])) is None
+        train.train(train.parse_args([*base, "--epochs", "2", "--out", str(out)]))
         longer = train.parse_args([*base, "--epochs", "3", "--out", str(out), "--resume"])
         if refused:
             with pytest.raises(SystemExit, match=r"differs in \['epochs'\] \(a cosine schedule"):
@@ -196,5 +197,12 @@ def test_a_run_without_a_cosine_schedule_goes_on_for_more_epochs(cmu_dir, tmp_pa
             continue
         capsys.readouterr()
         run = train.train(longer)
-        assert "after epoch 1 of 3" in capsys.readouterr().out
+        assert "after epoch 2 of 3" in capsys.readouterr().out
         assert [h["epoch"] for h in run["history"]] == [1, 2, 3] and run["training"]["epochs"] == 3
+        whole = train.train(train.parse_args([*base, "--epochs", "3", "--out", str(tmp_path / "whole.pt")]))
+        assert [h["val_loss"] for h in run["history"]] == [h["val_loss"] for h in whole["history"]]
+        for name, weights in whole["state_dict"].items():
+            assert torch.equal(run["state_dict"][name], weights), name
+        same = train.parse_args([*base, "--epochs", "0", "--out", str(tmp_path / "own.pt"), "--resume"])
+        train.train(train.parse_args([*base, "--epochs", "1", "--out", str(tmp_path / "own.pt")]))  # the smoke's own
+        assert [h["epoch"] for h in train.train(same)["history"]] == [1]  # done: no epoch more, none refused
