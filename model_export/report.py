@@ -318,18 +318,27 @@ FLAT_TOLERANCE = 0.02
 def flat_at_end(val_losses: list[float]) -> bool | None:
     """Whether the validation loss stopped falling over the run's last epochs (FLAT_*); None for a run
     too short to tell."""
+    change = tail_change(val_losses)
+    return None if change is None else change[0] >= -FLAT_TOLERANCE
+
+
+def tail_change(val_losses: list[float]) -> tuple[float, float] | None:
+    """(the lowest validation loss of the last FLAT_SHARE of epochs against the epoch before them, and
+    against the lowest before them) as fractions, -0.03 for 3% lower; None for a run too short."""
     tail = max(1, round(FLAT_SHARE * len(val_losses)))
     if len(val_losses) <= tail:
         return None
-    return min(val_losses[-tail:]) >= (1 - FLAT_TOLERANCE) * val_losses[-tail - 1]
+    low = min(val_losses[-tail:])
+    return low / val_losses[-tail - 1] - 1, low / min(val_losses[:-tail]) - 1
 
 
 def _training_time(checkpoints: dict[str, dict]) -> list[str]:
     lines = [
         "## Training time per epoch (this 2-core CPU) beside the paper's Table 5 (an RTX 3070)",
         "",
-        "The median epoch (a run paused for other work has some epochs far longer). Flat: the validation",
-        f"loss over the last {FLAT_SHARE:.0%} of epochs at most {FLAT_TOLERANCE:.0%} below the epoch before them.",
+        "The median epoch (a run paused for other work has some epochs far longer). Flat: the lowest validation",
+        f"loss of the last {FLAT_SHARE:.0%} of epochs at most {FLAT_TOLERANCE:.0%} below the epoch before them "
+        "(the change in brackets, then against the lowest before them).",
         "",
         "| model | windows per epoch | s/epoch here | epochs | steps | final val loss | flat at the end "
         "| paper s/epoch (ELD, BRA, ERD by motion) |",
@@ -339,7 +348,10 @@ def _training_time(checkpoints: dict[str, dict]) -> list[str]:
     for name, ck in checkpoints.items():
         seconds, losses = ck["epoch_seconds"], ck.get("val_losses") or []
         hop = ck["training"].get("hop") or TRAINING[ck["config_name"]]["hop"]
-        flat = {None: "-", True: "yes", False: "no"}[flat_at_end(losses)]
+        change = tail_change(losses)
+        flat = (
+            "-" if change is None else ("yes" if flat_at_end(losses) else "no") + " ({:+.1%}; {:+.1%})".format(*change)
+        )
         final = f"{losses[-1]:.5f}" if losses else "-"
         lines.append(
             f"| {name} | windows every {hop} frames | {float(np.median(seconds)):.1f} | {len(seconds)} "
@@ -671,7 +683,7 @@ def training_records() -> dict[str, dict]:
                 ck,
                 epoch_seconds=[h["seconds"] for h in history],
                 val_losses=[h["val_loss"] for h in history],
-                steps=sum(h.get("steps", 0) for h in history) or None,
+                steps=sum(h["steps"] for h in history) if all("steps" in h for h in history) else None,
             )
             continue
         model = MODEL_PATHS[name]

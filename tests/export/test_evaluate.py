@@ -246,7 +246,9 @@ def test_a_run_converged_only_when_its_last_fifth_of_epochs_stopped_falling():
         {"bra": dict(config_name="bra", training={"hop": 4}, epoch_seconds=[10, 11, 900], val_losses=flat, steps=99)}
     )
     row = next(line for line in lines if line.startswith("| bra"))
-    assert row.split(" | ")[2:7] == ["11.0", "3", "99", f"{flat[-1]:.5f}", "yes"]  # the median epoch, not the mean
+    assert row.split(" | ")[2:7] == ["11.0", "3", "99", f"{flat[-1]:.5f}", "yes (-1.0%; -1.0%)"]  # the median epoch
+    rising = [*still_falling[:24], *[still_falling[23] * 1.2] * 6]  # stopped falling: flat, however it rose
+    assert report.flat_at_end(rising) is True and report.tail_change(rising) == pytest.approx((0.2, 0.2))
 
 
 def test_the_report_says_where_the_papers_order_holds():
