@@ -16,6 +16,7 @@ from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import butter, savgol_filter, sosfiltfilt
 
+from eld_blender.core.geometry import body_facing, hip_ankle_frame
 from eld_blender.core.jointset import MODEL_JOINTS, MODEL_PARENTS
 from eld_blender.core.pipeline import fill_missing
 
@@ -109,18 +110,14 @@ def kinematic_fill(positions: npt.NDArray, rest_lengths: npt.NDArray, sigma_fram
     out = gaussian(positions, sigma_frames) if sigma_frames > 0 else linear_fill(positions)
     known = _known(positions)
     frames = np.arange(len(positions))
-    facing = _facing(out)
+    facing = body_facing(out)
     for hip, knee, ankle, _toe in LEGS:
         lost = ~known[:, knee] & known[:, hip] & known[:, ankle]
         thigh, shin = float(rest_lengths[knee]), float(rest_lengths[ankle])
         if not lost.any() or not (thigh > 0 and shin > 0):
             continue
-        axis = out[:, ankle] - out[:, hip]
-        reach = np.linalg.norm(axis, axis=-1)
-        u = axis / np.maximum(reach, 1e-9)[:, None]
-        forward = facing - np.sum(facing * u, axis=-1, keepdims=True) * u
-        forward /= np.maximum(np.linalg.norm(forward, axis=-1), 1e-9)[:, None]
-        side = np.cross(u, forward)
+        reach, forward, side, _ = hip_ankle_frame(out, hip, ankle, facing)
+        u = (out[:, ankle] - out[:, hip]) / np.maximum(reach, 1e-9)[:, None]
         swivel = np.zeros(len(positions))
         seen = known[:, knee]
         if seen.any():  # the knee's angle about the hip-ankle axis where it is seen, carried across gaps
@@ -133,16 +130,6 @@ def kinematic_fill(positions: npt.NDArray, rest_lengths: npt.NDArray, sigma_fram
         placed = out[:, hip] + along[:, None] * u + radius[:, None] * bend
         out[lost, knee] = placed[lost]
     return out
-
-
-def _facing(positions: npt.NDArray) -> npt.NDArray:
-    """(frames, 3) the way the body faces: level, across the hips, on the side the toes point to."""
-    across = positions[:, LEGS[1][0]] - positions[:, LEGS[0][0]]  # left hip to right hip
-    facing = np.cross(across, [0.0, 1.0, 0.0])  # Y up
-    toes = sum(positions[:, toe] - positions[:, ankle] for _h, _k, ankle, toe in LEGS)
-    if np.nansum(facing * toes) < 0:
-        facing = -facing
-    return facing
 
 
 #: name -> (function, {parameter: grid}) searched once on the validation subjects

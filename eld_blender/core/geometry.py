@@ -2,7 +2,8 @@
 
 * :func:`project_bone_lengths` puts each joint back at its rest distance from its parent.
 * :func:`place_lost_knees` puts a knee lost between frames where it was seen where its thigh and
-  shin place it, turned about the hip-ankle line as in those frames.
+  shin place it, turned about the hip-ankle line as in those frames (:func:`hip_ankle_frame`,
+  from :func:`body_facing`; the offline kinematic fill measures its turn the same way).
 * :func:`solve_pose` turns cleaned joint positions back into bone rotations and a root location,
   starting from the original pose so that what positions cannot say (a bone's twist about its
   own axis, bones that no model joint pins down) stays as it was.
@@ -128,33 +129,25 @@ def place_lost_knees(
     rest lengths). Vectorised over frames."""
     out = np.array(joint_positions, dtype=np.float64)
     lost = np.asarray(lost, dtype=bool) | ~np.all(np.isfinite(out), axis=-1)
-    frames, facing = np.arange(len(out)), None
+    facing = None
     for hip, knee, ankle in KNEE_CHAINS:
         gone = lost[:, knee] & ~lost[:, hip] & ~lost[:, ankle]
         thigh, shin = float(rest_lengths[knee]), float(rest_lengths[ankle])
         if not gone.any() or lost[:, knee].all() or not (thigh > 0 and shin > 0):
             continue
         if facing is None:
-            facing = _facing(out)
-        axis = out[:, ankle] - out[:, hip]
-        reach = lengths(axis)
-        axis /= np.maximum(reach, 1e-9)[:, None]
-        forward = facing - np.sum(facing * axis, axis=-1, keepdims=True) * axis
-        size = lengths(forward)
-        forward /= np.maximum(size, 1e-9)[:, None]
-        side = np.cross(axis, forward)
+            facing = body_facing(out)
+        reach, forward, side, size = hip_ankle_frame(out, hip, ankle, facing)
         offset = np.nan_to_num(out[:, knee] - out[:, hip])
         across, ahead = np.sum(offset * side, axis=-1), np.sum(offset * forward, axis=-1)
         bent = np.hypot(across, ahead) >= KNEE_LEAST_BEND * thigh
         sampled = np.flatnonzero(~lost[:, knee] & ~lost[:, hip] & ~lost[:, ankle] & (size >= FACING_LEAST_SINE) & bent)
         if not len(sampled):
             continue
-        nearest = np.clip(np.searchsorted(sampled, frames), 1, len(sampled)) - 1  # the sampled frame before or at
-        apart = np.minimum(
-            np.abs(frames - sampled[nearest]), np.abs(sampled[np.minimum(nearest + 1, len(sampled) - 1)] - frames)
-        )
-        reachable = reach <= (thigh + shin) * (1 + 1e-9)
-        placeable = np.flatnonzero(gone & (size >= FACING_LEAST_SINE) & reachable & (apart <= KNEE_TURN_HELD_S * fps))
+        placeable = np.flatnonzero(gone & (size >= FACING_LEAST_SINE) & (reach <= (thigh + shin) * (1 + 1e-9)))
+        after = np.minimum(np.searchsorted(sampled, placeable), len(sampled) - 1)  # the nearest sampled either side
+        apart = np.minimum(np.abs(placeable - sampled[np.maximum(after - 1, 0)]), np.abs(sampled[after] - placeable))
+        placeable = placeable[apart <= KNEE_TURN_HELD_S * fps]
         if not len(placeable):
             continue
         swivel = np.interp(placeable, sampled, np.unwrap(np.arctan2(across, ahead)[sampled]))[:, None]
@@ -165,7 +158,22 @@ def place_lost_knees(
     return out
 
 
-def _facing(joint_positions: npt.NDArray) -> npt.NDArray[np.float64]:
+def hip_ankle_frame(
+    joint_positions: npt.NDArray, hip: int, ankle: int, facing: npt.NDArray
+) -> tuple[npt.NDArray, npt.NDArray, npt.NDArray, npt.NDArray]:
+    """Per frame, the axes a knee turns in about its hip-ankle line: (frames,) the hip-ankle distance,
+    (frames, 3) ``facing`` taken off the line and the side across both (of length 1), and (frames,)
+    how far ``facing`` is off the line (a sine: 0 where the leg points the way the body faces)."""
+    axis = joint_positions[:, ankle] - joint_positions[:, hip]
+    reach = lengths(axis)
+    axis = axis / np.maximum(reach, 1e-9)[:, None]
+    forward = facing - np.sum(facing * axis, axis=-1, keepdims=True) * axis
+    size = lengths(forward)
+    forward /= np.maximum(size, 1e-9)[:, None]
+    return reach, forward, np.cross(axis, forward), size
+
+
+def body_facing(joint_positions: npt.NDArray) -> npt.NDArray[np.float64]:
     """(frames, 3) the way the body faces, of length 1: level, across the hips, on the side the toes point to."""
     left, right = MODEL_JOINTS.index("lThigh"), MODEL_JOINTS.index("rThigh")
     across = joint_positions[:, left] - joint_positions[:, right]
