@@ -43,6 +43,8 @@ def metadata(checkpoint: dict, model_name: str) -> dict[str, str]:
     if pipeline.get("blend", "crossfade") == "crossfade":  # SmoothNet keeps its windows at every frame
         pipeline["hop"] = min(INFERENCE_HOP, pipeline["window"])
         pipeline.pop("blend", None)  # the default: a model an add-on from before blend modes still loads
+    if not pipeline.get("knee_prior", False):
+        pipeline.pop("knee_prior", None)  # the default: a model an add-on from before the knee prior still loads
     history = checkpoint.get("history", [])
     best = checkpoint["training"].get("best_epoch")
     return {

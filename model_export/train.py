@@ -104,6 +104,7 @@ PAPER_TRAINING = dict(
     amsgrad=False,
     lr_decay=1.0,  # the learning rate times this after each epoch
     context=0,  # > window: each window cut from the middle of this many corrupted frames (see batches)
+    knee_prior=False,  # a knee seen in no frame goes in at 0 (the paper's M ⊙ X), not bent the way the body faces
 )
 TRAINING = {
     "eld_paper": PAPER_TRAINING,
@@ -124,6 +125,8 @@ TRAINING = {
         amsgrad=False,
         lr_decay=1.0,
         context=0,
+        # a knee seen in no frame goes in bent the way the body faces, not at 0 (docs/RESULTS.md, "A knee never seen")
+        knee_prior=True,
     ),
     "bra": PAPER_TRAINING,
     # SmoothNet's own recipe: L1 + 0.1 x L1 of the acceleration, Adam (amsgrad), lr x 0.95 an epoch
@@ -267,6 +270,7 @@ def _data(args: argparse.Namespace, cfg: ELDConfig, choices: dict):
         # SmoothNet's windows start at every frame and are averaged; the others cross-fade (export.INFERENCE_HOP)
         hop=1 if cfg.arch == "smoothnet" else min(PipelineSettings.hop, cfg.window),
         blend="mean" if cfg.arch == "smoothnet" else "crossfade",
+        knee_prior=choices["knee_prior"],
         reference_bone_lengths_cm=tuple(float(v) for v in reference),
     )
     frames = sum(len(t.positions) for t in train_takes)

@@ -34,7 +34,6 @@ from eld_blender.core.contacts import CONTACTS, contact_frames, foot_contacts
 from eld_blender.core.feet import HOLDS, HoldSettings, hold_feet, planted
 from eld_blender.core.metrics import contact_slides_cm
 from eld_blender.core.normalize import bone_lengths
-from eld_blender.core.pipeline import UPSAMPLE_BELOW_FPS
 from eld_blender.core.protocols import (
     PROTOCOLS,
     addon_missing,
@@ -42,6 +41,7 @@ from eld_blender.core.protocols import (
     protocol_corruption,
     take_seed,
 )
+from eld_blender.core.rates import UPSAMPLE_BELOW_FPS
 from eld_blender.inference import load_model
 
 from .data import SPLIT

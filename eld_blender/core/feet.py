@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from .contacts import CONTACTS, FOOT_POINTS, UP, ContactSettings, frames_in, point_contacts, runs
 from .jointset import MODEL_PARENTS
-from .pipeline import UPSAMPLE_BELOW_FPS
+from .rates import UPSAMPLE_BELOW_FPS
 
 
 @dataclass(frozen=True)

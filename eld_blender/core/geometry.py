@@ -113,6 +113,32 @@ def project_bone_lengths(
     return np.swapaxes(out, 0, 1)
 
 
+def place_unseen_knees(joint_positions: npt.NDArray, lengths: npt.NDArray) -> npt.NDArray[np.float64]:
+    """The positions with each knee that is NaN where its hip and ankle are not put where a thigh
+    and shin of ``lengths`` (per joint, to its parent) place it, bent the way the body faces
+    (:func:`body_facing`), as the kinematic fill bends a knee it never saw; frames where the leg
+    points the way the body faces (FACING_LEAST_SINE), or the hips are unknown, stay NaN. A leg
+    stretched beyond its two bones keeps the knee on the straight line. Vectorised over frames."""
+    out = np.array(joint_positions, dtype=np.float64)
+    finite = np.all(np.isfinite(out), axis=-1)
+    facing = None
+    for hip, knee, ankle in KNEE_CHAINS:
+        gone = ~finite[:, knee] & finite[:, hip] & finite[:, ankle]
+        thigh, shin = float(lengths[knee]), float(lengths[ankle])
+        if not gone.any() or not (thigh > 0 and shin > 0):
+            continue
+        if facing is None:
+            facing = body_facing(out)
+        reach, forward, _, size = hip_ankle_frame(out, hip, ankle, facing)
+        frames = np.flatnonzero(gone & (size >= FACING_LEAST_SINE))
+        if not len(frames):
+            continue
+        top, bottom, bend = out[frames, hip], out[frames, ankle], forward[frames]
+        ones = np.ones(len(frames))
+        out[frames, knee] = two_bone_ik(top, top + bend, bottom, thigh * ones, shin * ones, bend)[0]
+    return out
+
+
 def place_lost_knees(
     joint_positions: npt.NDArray,  # (frames, joints, 3) cleaned, Y up
     lost: npt.NDArray[np.bool_],  # (frames, joints) the joints that were missing (guessed)

@@ -29,9 +29,10 @@ import numpy as np
 import numpy.typing as npt
 
 from .blocks import frame_blocks, map_blocks
+from .geometry import place_unseen_knees
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from .normalize import DEFAULT_COORDINATE_SCALE_CM, ModelSpace
-from .rates import rate_channel, upsample_by
+from .rates import UPSAMPLE_BELOW_FPS, rate_channel, upsample_by
 from .windowing import blend_windows, split_windows
 
 LEFT_HIP = MODEL_JOINTS.index("lThigh")
@@ -40,10 +41,6 @@ FILL_MODES = ("zero", "interpolate", "chain")
 #: "crossfade": overlapping windows cross-faded (windowing.blend_windows); "mean": each frame the
 #: average of every window over it, as SmoothNet's windows at every frame are
 BLEND_MODES = ("crossfade", "mean")
-#: A model told the rate cleans a take below this rate at twice its rate, in between frames put in
-#: by Catmull-Rom, and hands back its own frames: better than the take's own rate there, for twice
-#: the inference (docs/RESULTS.md, "Frame rates").
-UPSAMPLE_BELOW_FPS = 50.0
 UPSAMPLE_FACTOR = 2
 #: A lost bone whose ends point further apart than this (degrees) is turned through its gap, not
 #: filled on the straight line (which shrinks it by up to a third and more past it): the fill the
@@ -72,6 +69,9 @@ class PipelineSettings:
     root_track: bool = False
     rate_input: bool = False
     blend: str = "crossfade"  # one of BLEND_MODES
+    # a knee seen in no frame goes in where its thigh and shin, of the reference body's lengths, put
+    # it bent the way the body faces (geometry.place_unseen_knees), still marked missing, not at 0
+    knee_prior: bool = False
     joint_names: tuple[str, ...] = MODEL_JOINTS
     parents: tuple[int, ...] = tuple(int(p) for p in MODEL_PARENTS)
     reference_bone_lengths_cm: tuple[float, ...] = field(default=())
@@ -197,6 +197,8 @@ def window_inputs(
     """Model inputs (windows, window, channels) float32, and the frames to undo them with."""
     missing = missing_mask | ~np.all(np.isfinite(joint_positions), axis=-1)
     filled = fill_missing(joint_positions, missing, settings.fill)
+    if settings.knee_prior and settings.reference_bone_lengths_cm:
+        filled = place_unseen_knees(filled, body_scale * np.asarray(settings.reference_bone_lengths_cm))
     scale_cm = body_scale * settings.coordinate_scale_cm
     space = ModelSpace(body_scale=body_scale, coordinate_scale_cm=settings.coordinate_scale_cm)
     values, root = space.to_model(filled)

@@ -11,6 +11,11 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+#: A model told the rate cleans a take below this rate at twice its rate, in between frames put in
+#: by Catmull-Rom, and hands back its own frames: better than the take's own rate there, for twice
+#: the inference (docs/RESULTS.md, "Frame rates"). The pipeline does it; Keep Foot Contacts holds
+#: such takes differently.
+UPSAMPLE_BELOW_FPS = 50.0
 #: The rates the cleanup accepts: film (23.976) to the fastest optical and inertial suits (240).
 MIN_FPS, MAX_FPS = 23.97, 240.5
 

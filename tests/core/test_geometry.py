@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 
 from eld_blender.core.bvh import read_bvh
-from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES
+from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES, take_model_positions
 from eld_blender.core.corruption import add_jitter_cm
 from eld_blender.core.geometry import (
     KNEE_TURN_HELD_S,
     mode_to_rotations,
     place_lost_knees,
+    place_unseen_knees,
     project_bone_lengths,
     rotations_to_mode,
     solve_pose,
@@ -308,3 +309,24 @@ def test_the_cleanup_turns_a_lost_knee_as_the_frames_either_side_do(cmu_dir, fps
     cleaned, share, _ = load_model("eld").gated_denoise(noisy, lost, rest, fps=fps)
     assert share == 1.0 and np.abs(place_lost_knees(cleaned, lost, rest) - cleaned).max() < 1e-9
     assert rmse_cm(cleaned[lost[:, knee]][:, [knee]], truth[lost[:, knee]][:, [knee]]) < most_cm
+
+
+@pytest.mark.parametrize("take, most_cm", [("02_01.bvh", 1.0), ("09_01.bvh", 3.0), ("05_03.bvh", 6.0)])
+def test_a_knee_never_seen_is_put_where_its_bones_reach_bent_the_way_the_body_faces(cmu_dir, take, most_cm):
+    """The model's input for a knee lost in every frame (the gap-120 protocol): a walk's, a run's and
+    a dance's left knee placed from the seen hip and ankle (measured 0.33, 2.11 and 4.60 cm off; at
+    the hip, where a zero fill puts it, 36.8), its thigh and shin at their lengths, nothing else moved."""
+    truth = take_model_positions(cmu_dir / take)[0]
+    rest = bone_lengths(truth[:1])[0]
+    hip, knee, ankle = (MODEL_JOINTS.index(n) for n in ("lThigh", "lShin", "lFoot"))
+    holed = truth.copy()
+    holed[:, knee] = np.nan
+    placed = place_unseen_knees(holed, rest)
+    assert rmse_cm(placed[:, [knee]], truth[:, [knee]]) < most_cm
+    np.testing.assert_allclose(
+        bone_lengths(placed)[:, [knee, ankle]], np.broadcast_to(rest[[knee, ankle]], (len(truth), 2))
+    )
+    assert np.array_equal(np.delete(placed, knee, axis=1), np.delete(truth, knee, axis=1))
+    assert np.array_equal(place_unseen_knees(truth, rest), truth)  # a knee that is there is kept
+    holed[:50, ankle] = np.nan  # no ankle to reach for: the knee stays unknown there
+    assert np.isnan(place_unseen_knees(holed, rest)[:50, knee]).all()

@@ -1,11 +1,14 @@
 """The shared denoising pipeline: exact for an identity model, gap filling, heading turns."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from eld_blender.core.cmu import take_model_positions
 from eld_blender.core.corruption import gap_mask
 from eld_blender.core.jointset import LEFT_KNEE, MODEL_JOINTS
+from eld_blender.core.normalize import bone_lengths
 from eld_blender.core.pipeline import (
     LEFT_HIP,
     RIGHT_HIP,
@@ -138,6 +141,30 @@ def test_fill_modes_and_mask_channels(dance):
     assert inputs.shape[-1] == 88 and np.isfinite(inputs).all()
     frames = np.flatnonzero(mask[:120, LEFT_KNEE])
     assert (inputs[0, frames, 66 + LEFT_KNEE] == 1).all() and (inputs[0, frames, 3 * LEFT_KNEE] == 0).all()
+
+
+def test_with_the_knee_prior_a_knee_never_seen_goes_in_where_its_bones_reach(dance):
+    """A knee lost in every frame goes into the model bent the way the body faces (still marked
+    missing), not at the root as the zero fill leaves it; every other input is as without the
+    prior, and a knee seen somewhere is filled along the chain as before."""
+    lengths = bone_lengths(dance[:1])[0]
+    settings = PipelineSettings(fill="chain", mask_input=True, heading=True, reference_bone_lengths_cm=tuple(lengths))
+    prior = replace(settings, knee_prior=True)
+    never = np.zeros(dance.shape[:2], bool)
+    never[:, LEFT_KNEE] = True
+    holed = np.where(never[..., None], np.nan, dance)
+    plain, _ = window_inputs(holed, never, settings)
+    placed, frames = window_inputs(holed, never, prior)
+    knee = slice(3 * LEFT_KNEE, 3 * LEFT_KNEE + 3)
+    assert (plain[..., knee] == 0).all() and (placed[..., 66 + LEFT_KNEE] == 1).all()
+    truth, _ = window_inputs(dance, np.zeros_like(never), settings)
+    off = np.linalg.norm(placed[..., knee] - truth[..., knee], axis=-1) * settings.coordinate_scale_cm
+    at_zero = np.linalg.norm(truth[..., knee], axis=-1) * settings.coordinate_scale_cm
+    assert np.sqrt(np.mean(off**2)) < 12.0 < np.sqrt(np.mean(at_zero**2))  # a dance: measured 9.3 cm off, 36.7 at 0
+    assert np.array_equal(np.delete(placed, np.r_[knee], axis=-1), np.delete(plain, np.r_[knee], axis=-1))
+    gap = gap_mask(len(dance), 22, LEFT_KNEE, 30, np.random.default_rng(0))
+    seen_somewhere = np.where(gap[..., None], np.nan, dance)
+    assert np.array_equal(window_inputs(seen_somewhere, gap, prior)[0], window_inputs(seen_somewhere, gap, settings)[0])
 
 
 def test_chain_fill_is_exact_for_a_body_that_only_translates(dance):

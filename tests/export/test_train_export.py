@@ -38,11 +38,12 @@ def test_export_parity_and_metadata(smoke_checkpoint, tmp_path):
     assert len(seconds) == len(torch.load(smoke_checkpoint, weights_only=False)["history"]) and min(seconds) > 0
     losses = json.loads(meta["eld.val_losses"])  # ... and these, whether the run converged
     assert len(losses) == len(seconds) and losses[-1] == float(meta["eld.final_val_loss"])
-    # the smoke run trains the default: gaps filled along the chain of parents
-    assert json.loads(meta["eld.pipeline"])["fill"] == "chain"
+    # the smoke run trains the default: gaps filled along the chain of parents, a knee never seen bent into place
+    assert json.loads(meta["eld.pipeline"])["fill"] == "chain" and json.loads(meta["eld.pipeline"])["knee_prior"]
     # the add-on's loader reads it, and the dynamic batch axis takes any batch size
     denoiser = load_model(str(path))
     assert isinstance(denoiser.settings, PipelineSettings) and denoiser.settings.mask_input
+    assert denoiser.settings.knee_prior
     assert denoiser.settings.rate_input and denoiser.settings.fps == 120.0  # the take's rate is an input
     for batch in (1, 5):
         out = denoiser.run_windows(np.zeros((batch, 120, 89), np.float32))
@@ -143,6 +144,8 @@ def test_every_config_smoke_trains_exports_and_cleans_a_take(config, cmu_dir, tm
     out = denoiser.denoise(positions, missing, enforce_bone_lengths=False)
     assert out.shape == positions.shape and np.isfinite(out).all()
     settings = denoiser.settings
+    meta = {p.key: p.value for p in onnx.load(path).metadata_props}
+    assert "knee_prior" not in json.loads(meta["eld.pipeline"]) and not settings.knee_prior  # as models before it
     if config == "smoothnet":
         assert (settings.hop, settings.blend, settings.fill, settings.mask_input) == (1, "mean", "interpolate", False)
     else:
