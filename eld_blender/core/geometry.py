@@ -114,16 +114,19 @@ def project_bone_lengths(
 
 
 def place_unseen_knees(joint_positions: npt.NDArray, lengths: npt.NDArray) -> npt.NDArray[np.float64]:
-    """The positions with each knee that is NaN where its hip and ankle are not put where a thigh
-    and shin of ``lengths`` (per joint, to its parent) place it, bent the way the body faces
-    (:func:`body_facing`), as the kinematic fill bends a knee it never saw; frames where the leg
-    points the way the body faces (FACING_LEAST_SINE), or the hips are unknown, stay NaN. A leg
-    stretched beyond its two bones keeps the knee on the straight line. Vectorised over frames."""
+    """The positions with each knee seen in no frame (NaN throughout) put, where its hip and ankle
+    are known, where a thigh and shin of ``lengths`` (per joint, to its parent) place it, bent the
+    way the body faces (:func:`body_facing`), as the kinematic fill bends a knee it never saw;
+    frames where the leg points the way the body faces (FACING_LEAST_SINE), or the hips are
+    unknown, stay NaN. A knee seen in some frame is left as it is (a gap in it is the fill's). A
+    leg stretched beyond its two bones keeps the knee on the straight line. Vectorised over frames."""
     out = np.array(joint_positions, dtype=np.float64)
     finite = np.all(np.isfinite(out), axis=-1)
     facing = None
     for hip, knee, ankle in KNEE_CHAINS:
-        gone = ~finite[:, knee] & finite[:, hip] & finite[:, ankle]
+        if finite[:, knee].any():
+            continue
+        gone = finite[:, hip] & finite[:, ankle]
         thigh, shin = float(lengths[knee]), float(lengths[ankle])
         if not gone.any() or not (thigh > 0 and shin > 0):
             continue

@@ -7,6 +7,8 @@ For each window of ``window`` frames (hop ``hop``):
    (M ⊙ X); ``"interpolate"`` fills each gap linearly in time from its ends (held at the take's ends);
    ``"chain"`` does the same to each joint's offset from its parent, parents first, so that a lost
    joint is carried along with the body (a knee lost to the take's end walks on with the hip);
+   with ``knee_prior`` on, a knee seen in no frame is put where its bones reach from the hip and
+   ankle, bent the way the body faces (:func:`~.geometry.place_unseen_knees`);
 2. coordinates become root-relative and size-normalised (:class:`~.normalize.ModelSpace`);
 3. with ``heading`` on, each window is turned about the vertical so that the hips face +Z on
    average over it, and turned back after the model;

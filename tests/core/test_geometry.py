@@ -330,3 +330,6 @@ def test_a_knee_never_seen_is_put_where_its_bones_reach_bent_the_way_the_body_fa
     assert np.array_equal(place_unseen_knees(truth, rest), truth)  # a knee that is there is kept
     holed[:50, ankle] = np.nan  # no ankle to reach for: the knee stays unknown there
     assert np.isnan(place_unseen_knees(holed, rest)[:50, knee]).all()
+    gap = truth.copy()
+    gap[100:160, knee] = np.nan  # seen elsewhere: its gap is the fill's to bridge, not this
+    assert np.array_equal(place_unseen_knees(gap, rest), gap, equal_nan=True)

@@ -165,6 +165,14 @@ def test_with_the_knee_prior_a_knee_never_seen_goes_in_where_its_bones_reach(dan
     gap = gap_mask(len(dance), 22, LEFT_KNEE, 30, np.random.default_rng(0))
     seen_somewhere = np.where(gap[..., None], np.nan, dance)
     assert np.array_equal(window_inputs(seen_somewhere, gap, prior)[0], window_inputs(seen_somewhere, gap, settings)[0])
+    bigger = replace(prior, fill="zero")  # a zero fill leaves the gap's knee at 0 with the prior too
+    assert np.array_equal(
+        window_inputs(seen_somewhere, gap, bigger)[0],
+        window_inputs(seen_somewhere, gap, replace(bigger, knee_prior=False))[0],
+    )
+    # the reference body's lengths are scaled to the take's body: a body 1.5x as big goes in the same
+    scaled, _ = window_inputs(1.5 * holed, never, prior, body_scale=1.5)
+    np.testing.assert_allclose(scaled, placed, atol=1e-5)
 
 
 def test_chain_fill_is_exact_for_a_body_that_only_translates(dance):
