@@ -267,3 +267,29 @@ def test_the_report_says_where_the_papers_order_holds():
     assert "| ble_snr | boxing | 10 | 0.94 | 0.75 | 1.00 | no | 1.00 |" in lines  # equal is not below
     counts = "rmse_snr 1 of 2, ble_snr 0 of 2"
     assert lines[-2] == f"`eld_paper` below `bra` (the paper's ELD below its BRA in every cell): {counts}."
+
+
+@pytest.mark.parametrize("take, most_cm", [("02_01.bvh", 1.6), ("09_01.bvh", 2.3), ("05_03.bvh", 4.0)])
+def test_the_shipped_eld_finds_a_knee_never_seen_nearer_than_the_kinematic_fill(cmu_dir, take, most_cm):
+    """The left knee lost throughout a walk, a run and a dance at SNR 20 (the gap-120 protocol),
+    through the add-on's path: the shipped model, given the knee bent into place (its knee prior),
+    puts it nearer than the tuned kinematic fill (measured 1.22, 1.82, 3.50 cm against 1.51, 2.59,
+    4.74; the model before the prior 4.13, 3.44, 4.24)."""
+    from eld_blender.core.corruption import add_jitter_snr
+    from eld_blender.core.jointset import LEFT_KNEE
+    from eld_blender.core.metrics import rmse_cm
+    from eld_blender.core.normalize import bone_lengths
+    from eld_blender.inference import load_model
+    from model_export.baselines import kinematic_fill
+
+    truth = take_model_positions(cmu_dir / take)[0]
+    rest = bone_lengths(truth[:1])[0]
+    noisy, _ = add_jitter_snr(truth, 20.0, np.random.default_rng(1))
+    missing = np.zeros(truth.shape[:2], bool)
+    missing[:, LEFT_KNEE] = True
+    holed = np.where(missing[..., None], np.nan, noisy)
+    cleaned, _, _ = load_model("eld").gated_denoise(holed, missing, rest, fps=120.0)
+    tuned = json.loads(evaluate.BASELINES_FILE.read_text())["120"]["gap120"]["kinematic"]  # on the validation subjects
+    kinematic = kinematic_fill(holed, rest, **tuned)
+    knee = [LEFT_KNEE]
+    assert rmse_cm(cleaned[:, knee], truth[:, knee]) < min(most_cm, rmse_cm(kinematic[:, knee], truth[:, knee]))
