@@ -72,8 +72,6 @@ SITTING_ARGS = ("data_dir", "threads", *SITTING_ONLY_ARGS)
 # config file per ablation beside this file (ablations/NAME.json: "model" fields of ELDConfig and
 # "training" choices to replace), named with --ablate NAME[,NAME].
 ABLATIONS_DIR = Path(__file__).with_name("ablations")
-#: the model a run with the "distill" choice learns from: the shipped eld
-TEACHER = Path(__file__).resolve().parents[1] / "eld_blender" / "models" / "eld.onnx"
 
 
 def ablations() -> list[str]:
@@ -107,7 +105,6 @@ PAPER_TRAINING = dict(
     lr_decay=1.0,  # the learning rate times this after each epoch
     context=0,  # > window: each window cut from the middle of this many corrupted frames (see batches)
     knee_prior=False,  # a knee seen in no frame goes in at 0 (the paper's M ⊙ X), not bent the way the body faces
-    distill=0.0,  # > 0: the targets this share of the way to the shipped eld's output (a teacher for a smaller model)
 )
 TRAINING = {
     "eld_paper": PAPER_TRAINING,
@@ -130,7 +127,6 @@ TRAINING = {
         context=0,
         # a knee seen in no frame goes in bent the way the body faces, not at 0 (docs/RESULTS.md, "A knee never seen")
         knee_prior=True,
-        distill=0.0,
     ),
     "bra": PAPER_TRAINING,
     # SmoothNet's own recipe: L1 + 0.1 x L1 of the acceleration, Adam (amsgrad), lr x 0.95 an epoch
@@ -298,17 +294,12 @@ def _model(args: argparse.Namespace, cfg: ELDConfig):
     return model
 
 
-def _epoch(
-    model, optimizer, scheduler, epoch_batches, parents, choices, floor, smoke: bool, teacher=None
-) -> list[float]:
+def _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, smoke: bool) -> list[float]:
     """One pass over the training windows; the losses of its steps."""
     losses = []
     for step, (x, y) in enumerate(epoch_batches):
         if smoke and step >= 3:
             break
-        if teacher is not None:  # the targets part of the way to the teacher's output for the same input
-            taught = torch.from_numpy(teacher.run(None, {"motion": x.numpy().astype(np.float32)})[0])
-            y = (1.0 - choices["distill"]) * y + choices["distill"] * taught
         loss = training_loss(model(x), x, y, parents, choices, floor)
         optimizer.zero_grad()
         loss.backward()
@@ -346,13 +337,6 @@ def train(args: argparse.Namespace) -> dict | None:
     decay = choices["lr_decay"]  # per epoch (SmoothNet); the others keep theirs
     epoch_scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=decay) if decay != 1.0 else None
     history, best, first_epoch = [], None, 1
-    teacher = None
-    if choices["distill"] > 0:
-        import onnxruntime as ort
-
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = args.threads
-        teacher = ort.InferenceSession(str(TEACHER), options, providers=["CPUExecutionProvider"])
     progress = args.out + ".progress"
     if args.resume and os.path.exists(progress):
         state = torch.load(progress, map_location="cpu", weights_only=False)
@@ -382,7 +366,7 @@ def train(args: argparse.Namespace) -> dict | None:
         epoch_batches = batches(
             train_takes, settings, reference, choices["augment"], rng, batch_size, hop, context=choices["context"]
         )
-        losses = _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, args.smoke, teacher)
+        losses = _epoch(model, optimizer, scheduler, epoch_batches, parents, choices, floor, args.smoke)
         if epoch_scheduler is not None:
             epoch_scheduler.step()
         seconds = time.time() - start
