@@ -73,10 +73,12 @@ POSE_CACHE_FRAMES = 20_000
 
 
 def _model_joints_and_pose(
-    skeleton, rotations, translations, joint_map, root_matrix, keep_pose: bool = False, blocks=None, threads: int = 1
+    skeleton, rotations, translations, joint_map, root_matrix, keep_pose: bool = False, blocks=None
 ):
     """World model joints (frames, 22, 3) and, with ``keep_pose``, the armature-space pose per block
-    (of the bones that place the model joints: NaN for the others)."""
+    (of the bones that place the model joints: NaN for the others). One block after another: the
+    per-joint products are short elementwise loops that hold the GIL between them, so a second
+    thread only slows them."""
     out = np.empty((len(rotations), len(joint_map.bone_index), 3))
     top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
     used = joint_map.bones_used(skeleton.parents)
@@ -87,8 +89,8 @@ def _model_joints_and_pose(
         out[block] = points @ top[:3, :3].T + top[:3, 3]
         return (heads, world_rot) if keep_pose else None
 
-    blocks = frame_blocks(len(rotations), threads) if blocks is None else blocks
-    return out, map_blocks(work, blocks, threads)
+    blocks = frame_blocks(len(rotations)) if blocks is None else blocks
+    return out, [work(block) for block in blocks]
 
 
 def rest_lengths_for(
@@ -185,9 +187,8 @@ def _detect(skeleton, rotations, translations, joint_map, denoiser, options, roo
     spikes and stretched bones and (Repair Faults) what a body cannot do."""
     n_frames = len(rotations)
     world, poses = _model_joints_and_pose(
-        skeleton, rotations, translations, joint_map, root_matrix, n_frames <= POSE_CACHE_FRAMES, blocks,
-        options.threads,
-    )  # fmt: skip
+        skeleton, rotations, translations, joint_map, root_matrix, n_frames <= POSE_CACHE_FRAMES, blocks
+    )
     rest_lengths = rest_lengths_for(skeleton, joint_map, root_matrix)
     positions = world @ Z_UP_TO_Y_UP.T
     missing_keys = np.zeros((n_frames, len(MODEL_JOINTS)), bool) if missing_keys is None else missing_keys

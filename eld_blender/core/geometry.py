@@ -22,14 +22,14 @@ from .jointset import LIMBS, MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT, ResolvedJo
 from .rotations import (
     euler_to_matrix,
     lengths,
-    matmul3,
+    matmul_components,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_to_matrix,
-    rotation_between,
-    times_fixed,
+    quaternion_to_matrix_components,
+    rotation_between_components,
 )
-from .skeleton import Motion, Skeleton, forward_kinematics, tail_positions
+from .skeleton import Motion, Skeleton, forward_kinematics
 
 #: Sweeps of the relaxation that :func:`project_bone_lengths` runs before its exact pass: where more
 #: gain little on the validation takes, for a few ms each (docs/RESULTS.md, "Bone lengths").
@@ -72,14 +72,13 @@ def project_bone_lengths(
     fits between the seen hip and ankle, instead of the seen ankle being dragged after the guessed
     knee, which the exact pass alone does. ``sweeps=0`` is the exact pass alone. A joint sitting
     exactly on its parent, or missing (NaN), stays where it is and moves no neighbour."""
-    # joint-major (joints, frames, 3): each joint's frames contiguous; returned as a (frames, ...) view
-    source = np.empty((joint_positions.shape[1], joint_positions.shape[0], 3))
-    source[...] = np.swapaxes(joint_positions, 0, 1)
+    # component-major (joints, 3, frames): each bone's products run over whole rows of frames
+    source = np.ascontiguousarray(np.transpose(joint_positions, (1, 2, 0)), dtype=np.float64)
     bones = [j for j in range(source.shape[0]) if parents[j] >= 0 and np.isfinite(rest_lengths[j])]
     if sweeps > 0 and bones:
-        finite = np.all(np.isfinite(source), axis=-1)  # (joints, frames)
+        finite = np.all(np.isfinite(source), axis=1)  # (joints, frames)
         lost = ~finite
-        source[lost] = 0.0  # while relaxing: bones touching a NaN joint are left out (valid = 0)
+        np.copyto(source, 0.0, where=lost[:, None])  # while relaxing: bones touching a NaN joint are left out
         share = np.full(finite.shape, SEEN_SHARE)
         if free is not None:
             share[np.swapaxes(np.asarray(free, dtype=bool), 0, 1)] = 1.0
@@ -94,23 +93,23 @@ def project_bone_lengths(
             for j in bones:  # loops over bones, vectorised over frames
                 p = parents[j]
                 np.subtract(source[j], source[p], out=step)
-                norm = lengths(step)
+                norm = np.sqrt(step[0] * step[0] + step[1] * step[1] + step[2] * step[2])
                 error = (norm - rest_lengths[j]) / np.maximum(norm, 1e-9)  # a joint on its parent: no move
                 error[norm <= 1e-9] = 0.0
                 child, parent = parts[j]
-                source[p] += step * (error * parent)[:, None]
-                step *= (error * child)[:, None]
+                source[p] += step * (error * parent)
+                step *= error * child
                 source[j] -= step
-        source[lost] = np.nan
+        np.copyto(source, np.nan, where=lost[:, None])
     out = source.copy()
     for j in bones:
         p = parents[j]
         direction = source[j] - out[p]
-        norm = lengths(direction)[..., None]
+        norm = np.sqrt(direction[0] * direction[0] + direction[1] * direction[1] + direction[2] * direction[2])
         usable = norm > 1e-9  # False for NaN and for a joint sitting on its parent
         unit = direction / np.where(usable, norm, 1.0)
         out[j] = np.where(usable, out[p] + unit * rest_lengths[j], source[j])
-    return np.swapaxes(out, 0, 1)
+    return np.ascontiguousarray(np.transpose(out, (2, 0, 1)))
 
 
 def place_unseen_knees(joint_positions: npt.NDArray, lengths: npt.NDArray) -> npt.NDArray[np.float64]:
@@ -265,60 +264,57 @@ def solve_pose(
 
     used = joint_map.bones_used(skeleton.parents)
     orig_pos, orig_rot = original_pose or forward_kinematics(skeleton, rotations, translations, joints=used)
-    orig_tails = tail_positions(skeleton, orig_pos, orig_rot)
+    # component-major (joints, 3, frames) and (joints, 3, 3, frames): forward_kinematics's own arrays
+    original = (np.transpose(orig_pos, (1, 2, 0)), np.transpose(orig_rot, (1, 2, 3, 0)), skeleton.tail_offsets)
 
     head_target_of, tail_target_of = _targets_by_bone(joint_map)
     controlled = _controlled_targets(skeleton, head_target_of)
 
-    # Joint-major working arrays (joints, frames, ...): every per-joint slice below is contiguous.
-    # The results are returned as (frames, joints, ...) views of them.
-    local_rot = np.empty((n_joints, n_frames, 3, 3))
-    local_rot[...] = np.swapaxes(rotations, 0, 1)
-    local_pos = np.empty((n_joints, n_frames, 3))
-    local_pos[...] = np.swapaxes(translations, 0, 1)
-    goals = np.ascontiguousarray(np.swapaxes(targets, 0, 1))  # (model joints, frames, 3)
-    new_rot = local_rot  # a joint's solved rotation replaces its original once that has been used
-    world_rot = np.empty((n_joints, n_frames, 3, 3))
-    world_pos = np.empty((n_joints, n_frames, 3))
+    # Component-major working arrays: a bone's rotations are (3, 3, frames) and its points (3,
+    # frames), each component's frames side by side, so that every product below is a few long
+    # elementwise loops (rotations.matmul_components). The bones solved are written back at the end.
+    new_rot = np.array(rotations, dtype=np.float64)  # the bones not solved keep their local transforms
+    new_pos = np.array(translations, dtype=np.float64)
+    goals = np.ascontiguousarray(np.transpose(targets, (1, 2, 0)))  # (model joints, 3, frames)
+    world_rot = np.empty((n_joints, 3, 3, n_frames))
+    world_pos = np.empty((n_joints, 3, n_frames))
     hips = int(joint_map.bone_index[ROOT_JOINT]) if not joint_map.use_tail[ROOT_JOINT] else -1
     world_rot[~used], world_pos[~used] = np.nan, np.nan
     for j in np.flatnonzero(used):  # the others keep their local transforms and place no model joint
         p = skeleton.parents[j]
-        if p < 0:
-            parent_rot = np.broadcast_to(np.eye(3), (n_frames, 3, 3))
-            parent_pos = np.zeros((n_frames, 3))
-        else:
-            parent_rot, parent_pos = world_rot[p], world_pos[p]
+        rest = skeleton.rest_rotations[j]
+        # the root's parent is the armature: the identity, at the origin
+        parent_rot = np.eye(3)[:, :, None] if p < 0 else world_rot[p]
+        parent_pos = np.zeros((3, 1)) if p < 0 else world_pos[p]
+        local_pos = np.ascontiguousarray(new_pos[:, j].T)  # (3, frames)
         # The hips' bone moves onto its target (under a root bone above the hips too), as does a root
         # with a joint on its head; its translation is in its parent's space, along its rest axes.
         moves = j == hips or (p < 0 and j in head_target_of)
         if moves and j in head_target_of and (free_joints is None or j in free_joints):
             target = goals[ROOT_JOINT] if j == hips else goals[head_target_of[j][0]]
-            wanted = np.einsum("fji,fj->fi", parent_rot, target - parent_pos) - skeleton.offsets[j]
-            solved = wanted @ skeleton.rest_rotations[j]
-            local_pos[j] = np.where(np.isfinite(solved), solved, local_pos[j])
-        base_rot = times_fixed(parent_rot, skeleton.rest_rotations[j])
-        local_offset = skeleton.offsets[j] + local_pos[j] @ skeleton.rest_rotations[j].T
-        world_pos[j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local_offset)
-        start = matmul3(base_rot, local_rot[j], out=world_rot[j])
+            wanted = matmul_components(np.swapaxes(parent_rot, 0, 1), target - parent_pos)
+            solved = rest.T @ (wanted - skeleton.offsets[j][:, None])
+            local_pos = np.where(np.isfinite(solved), solved, local_pos)
+            new_pos[:, j] = local_pos.T
+        base_rot = matmul_components(parent_rot, rest[:, :, None])
+        world_pos[j] = parent_pos + matmul_components(parent_rot, skeleton.offsets[j][:, None] + rest @ local_pos)
+        local_rot = np.ascontiguousarray(np.transpose(new_rot[:, j], (1, 2, 0)))
+        start = matmul_components(base_rot, local_rot, out=world_rot[j])
         if j not in head_target_of and j not in tail_target_of:
             continue  # an unmapped bone (a root above the hips too) keeps its original local rotation
         if free_joints is not None and j not in free_joints:
             continue  # a bone left out keeps its original local rotation; those below solve under it
 
-        own, goal = _aimed_points(
-            j, (orig_pos, orig_rot, orig_tails), goals, head_target_of, tail_target_of, controlled
-        )
+        own, goal = _aimed_points(j, original, goals, head_target_of, tail_target_of, controlled)
         if not own:
             continue
-        current = np.transpose(matmul3(start, np.stack(own, axis=-1)), (2, 0, 1))  # (targets, frames, 3)
-        wanted = np.stack(goal) - world_pos[j][None]
-        world_rot[j] = matmul3(_aim(current, wanted), start)
-        matmul3(np.swapaxes(base_rot, -1, -2), world_rot[j], out=new_rot[j])
-    new_rot, local_pos = np.swapaxes(new_rot, 0, 1), np.swapaxes(local_pos, 0, 1)
+        current = matmul_components(start, np.stack(own, axis=1))  # (3, targets, frames)
+        wanted = np.stack(goal) - world_pos[j][None]  # (targets, 3, frames)
+        world_rot[j] = matmul_components(_aim(np.swapaxes(current, 0, 1), wanted), start)
+        new_rot[:, j] = np.transpose(matmul_components(np.swapaxes(base_rot, 0, 1), world_rot[j]), (2, 0, 1))
     if return_pose:
-        return new_rot, local_pos, np.swapaxes(world_pos, 0, 1), np.swapaxes(world_rot, 0, 1)
-    return new_rot, local_pos
+        return new_rot, new_pos, np.transpose(world_pos, (2, 0, 1)), np.transpose(world_rot, (3, 0, 1, 2))
+    return new_rot, new_pos
 
 
 def _targets_by_bone(joint_map: ResolvedJointMap) -> tuple[dict[int, list[int]], dict[int, list[int]]]:
@@ -332,16 +328,17 @@ def _targets_by_bone(joint_map: ResolvedJointMap) -> tuple[dict[int, list[int]],
 
 
 def _aimed_points(j, original, goals, head_target_of, tail_target_of, controlled) -> tuple[list, list]:
-    """Vectors in joint ``j``'s own frame to the points it aims (from the original pose), and their goals."""
-    orig_pos, orig_rot, orig_tails = original
-    inv_orig = np.swapaxes(orig_rot[:, j], -1, -2)
+    """Vectors (3, frames) in joint ``j``'s own frame to the points it aims (from the original
+    pose, component-major), and their goals."""
+    orig_pos, orig_rot, tail_offsets = original
+    inverse = np.swapaxes(orig_rot[j], 0, 1)
     own, goal = [], []
-    for m in tail_target_of.get(j, []):
-        own.append(np.einsum("fij,fj->fi", inv_orig, orig_tails[:, j] - orig_pos[:, j]))
+    for m in tail_target_of.get(j, []):  # the bone's own tail: its offset, in its own frame
+        own.append(np.broadcast_to(tail_offsets[j][:, None], orig_pos[j].shape))
         goal.append(goals[m])
     for k in controlled[j]:
         for m in head_target_of[k]:
-            own.append(np.einsum("fij,fj->fi", inv_orig, orig_pos[:, k] - orig_pos[:, j]))
+            own.append(matmul_components(inverse, orig_pos[k] - orig_pos[j]))
             goal.append(goals[m])
     return own, goal
 
@@ -352,27 +349,110 @@ WELL_POSED = 0.02
 
 
 def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
-    """(targets, frames, 3) vectors now and wanted -> (frames, 3, 3) rotation taking one to the other.
+    """(targets, 3, frames) vectors now and wanted -> (3, 3, frames) rotation taking one to the other.
 
-    Two or more targets that span a plane: the least-squares rotation (Kabsch, with a batched SVD).
+    Two or more targets that span a plane: the least-squares rotation (:func:`least_squares_rotation`).
     One target, or targets on one line: the smallest rotation aiming their sum, so the joint keeps
     its twist. Targets that are NaN in a frame are ignored there; with none valid, identity.
     """
-    valid = np.all(np.isfinite(wanted), axis=-1) & (lengths(current) > 1e-9)
-    have = np.where(valid[..., None], current, 0.0)
-    want = np.where(valid[..., None], wanted, 0.0)
-    swing = rotation_between(have.sum(axis=0), want.sum(axis=0))  # identity where nothing is valid
+    squared = current[:, 0] * current[:, 0] + current[:, 1] * current[:, 1] + current[:, 2] * current[:, 2]
+    valid = np.all(np.isfinite(wanted), axis=1) & (np.sqrt(squared) > 1e-9)  # (targets, frames)
+    have = np.where(valid[:, None], current, 0.0)
+    want = np.where(valid[:, None], wanted, 0.0)
+    swing = rotation_between_components(have.sum(axis=0), want.sum(axis=0))  # identity where nothing is valid
     if current.shape[0] == 1:
         return swing
-    covariance = matmul3(np.transpose(have, (1, 2, 0)), np.transpose(want, (1, 0, 2)))  # (frames, 3, 3)
-    u, singular, vt = np.linalg.svd(covariance)
-    v = np.swapaxes(vt, -1, -2)
-    flip = np.sign(np.linalg.det(matmul3(v, np.swapaxes(u, -1, -2))))
-    correction = np.ones((len(flip), 3))
-    correction[:, 2] = np.where(flip == 0, 1.0, flip)
-    best = matmul3(v * correction[:, None, :], np.swapaxes(u, -1, -2))
-    spread = singular[:, 1] > WELL_POSED * np.maximum(singular[:, 0], 1e-12)
-    return np.where(spread[:, None, None], best, swing)
+    best, spread = least_squares_rotation(have, want)
+    return np.where(spread, best, swing)
+
+
+def least_squares_rotation(have: npt.NDArray, want: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray[np.bool_]]:
+    """(targets, 3, frames) vectors -> the rotation (3, 3, frames) that takes ``have`` nearest to
+    ``want`` in least squares, and (frames,) where it is well posed: the vectors span a plane (the
+    second singular value of their covariance at least WELL_POSED of the first).
+
+    Horn's quaternion method, for every frame at once: the rotation is the eigenvector of the 4x4
+    key matrix with the largest eigenvalue, found by Newton's method on its characteristic
+    polynomial (from above, where it falls monotonically to that root) and read off the adjugate of
+    the key matrix less that eigenvalue. The same rotation as Kabsch's SVD (reflections excluded),
+    without numpy's batched SVD, which calls LAPACK once per 3x3 matrix."""
+    c = sum(h[:, None] * w[None] for h, w in zip(have, want, strict=True))  # (3, 3, frames)
+    (sxx, sxy, sxz), (syx, syy, syz), (szx, szy, szz) = c
+    key = np.array([
+        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
+        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
+        [szx - sxz, sxy + syx, syy - sxx - szz, syz + szy],
+        [sxy - syx, szx + sxz, syz + szy, szz - sxx - syy],
+    ])  # fmt: skip
+    c2 = -2.0 * np.sum(c * c, axis=(0, 1))
+    c1 = -8.0 * _det3(c)
+    c0 = _adjugate4(key)[1]
+    top = 0.5 * np.sum(have * have + want * want, axis=(0, 1))  # at least the largest eigenvalue
+    for _ in range(NEWTON_STEPS):
+        value = ((top * top + c2) * top + c1) * top + c0
+        slope = (4.0 * top * top + 2.0 * c2) * top + c1
+        with np.errstate(invalid="ignore", divide="ignore"):
+            step = np.where(slope > 0, value / slope, 0.0)
+        top -= step
+        if np.all(np.abs(step) <= 1e-14 * np.abs(top)):
+            break
+    shifted = key - top * np.eye(4)[:, :, None]
+    adjugate = _adjugate4(shifted)[0]  # each column along the eigenvector (the eigenvalue once)
+    column = np.argmax(np.abs(np.stack([adjugate[i, i] for i in range(4)])), axis=0)
+    q = np.take_along_axis(adjugate, column[None, None], axis=1)[:, 0]  # (4, frames)
+    rotation = quaternion_to_matrix_components(*np.where(np.all(q == 0, axis=0), np.eye(4)[:, :1], q))
+    second, first = _top_singular_values(c)
+    return rotation, second > WELL_POSED * np.maximum(first, 1e-12)
+
+
+#: Most Newton steps for the key matrix's largest eigenvalue; they stop sooner once it is exact.
+NEWTON_STEPS = 60
+
+
+def _det3(m: npt.NDArray) -> npt.NDArray:
+    """(3, 3, frames) -> (frames,) determinants."""
+    return (
+        m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+        - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+        + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])
+    )
+
+
+def _adjugate4(a: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
+    """(4, 4, frames) -> the adjugates (4, 4, frames) and determinants (frames,), from 2x2 minors."""
+    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = a
+    s0, s1, s2 = a00 * a11 - a10 * a01, a00 * a12 - a10 * a02, a00 * a13 - a10 * a03
+    s3, s4, s5 = a01 * a12 - a11 * a02, a01 * a13 - a11 * a03, a02 * a13 - a12 * a03
+    c5, c4, c3 = a22 * a33 - a32 * a23, a21 * a33 - a31 * a23, a21 * a32 - a31 * a22
+    c2, c1, c0 = a20 * a33 - a30 * a23, a20 * a32 - a30 * a22, a20 * a31 - a30 * a21
+    det = s0 * c5 - s1 * c4 + s2 * c3 + s3 * c2 - s4 * c1 + s5 * c0
+    adjugate = np.array([
+        [a11 * c5 - a12 * c4 + a13 * c3, a02 * c4 - a01 * c5 - a03 * c3,
+         a31 * s5 - a32 * s4 + a33 * s3, a22 * s4 - a21 * s5 - a23 * s3],
+        [a12 * c2 - a10 * c5 - a13 * c1, a00 * c5 - a02 * c2 + a03 * c1,
+         a32 * s2 - a30 * s5 - a33 * s1, a20 * s5 - a22 * s2 + a23 * s1],
+        [a10 * c4 - a11 * c2 + a13 * c0, a01 * c2 - a00 * c4 - a03 * c0,
+         a30 * s4 - a31 * s2 + a33 * s0, a21 * s2 - a20 * s4 - a23 * s0],
+        [a11 * c1 - a10 * c3 - a12 * c0, a00 * c3 - a01 * c1 + a02 * c0,
+         a31 * s1 - a30 * s3 - a32 * s0, a20 * s3 - a21 * s1 + a22 * s0],
+    ])  # fmt: skip
+    return adjugate, det
+
+
+def _top_singular_values(c: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
+    """(3, 3, frames) -> the second and the largest singular value (frames,): the eigenvalues of
+    c^T c in closed form (the trigonometric solution of the symmetric 3x3 case)."""
+    m = np.einsum("kin,kjn->ijn", c, c)  # c^T c
+    off = m[0, 1] ** 2 + m[0, 2] ** 2 + m[1, 2] ** 2
+    mean = (m[0, 0] + m[1, 1] + m[2, 2]) / 3.0
+    spread = np.sqrt(((m[0, 0] - mean) ** 2 + (m[1, 1] - mean) ** 2 + (m[2, 2] - mean) ** 2 + 2.0 * off) / 6.0)
+    safe = np.where(spread > 0, spread, 1.0)
+    b = (m - mean * np.eye(3)[:, :, None]) / safe
+    angle = np.arccos(np.clip(_det3(b) / 2.0, -1.0, 1.0)) / 3.0
+    largest = mean + 2.0 * spread * np.cos(angle)
+    smallest = mean + 2.0 * spread * np.cos(angle + 2.0 * np.pi / 3.0)
+    middle = 3.0 * mean - largest - smallest
+    return np.sqrt(np.maximum(middle, 0.0)), np.sqrt(np.maximum(largest, 0.0))
 
 
 def rotations_to_mode(

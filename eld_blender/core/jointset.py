@@ -123,10 +123,11 @@ class ResolvedJointMap:
         return used
 
     def gather(self, heads: npt.NDArray, tails: npt.NDArray) -> npt.NDArray[np.float64]:
-        """(..., bones, 3) heads and tails -> (..., model joints, 3); NaN for missing joints."""
+        """(..., bones, 3) heads and tails -> (..., model joints, 3), in C order (forward_kinematics
+        gives views with the frames innermost); NaN for missing joints."""
         safe = np.maximum(self.bone_index, 0)
         points = np.where(self.use_tail[:, None], tails[..., safe, :], heads[..., safe, :])
-        return np.where(self.mapped[:, None], points, np.nan)
+        return np.ascontiguousarray(np.where(self.mapped[:, None], points, np.nan))
 
 
 @dataclass(frozen=True)

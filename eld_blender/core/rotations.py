@@ -203,13 +203,6 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=-1)
 
 
-def times_fixed(batch: FloatArray, matrix: FloatArray) -> FloatArray:
-    """``batch @ matrix`` for a stack of (..., 3, 3) matrices times one fixed (3, 3) matrix, as one
-    2-D product over all rows (faster than numpy's stacked matmul of small matrices)."""
-    batch = np.asarray(batch, dtype=np.float64)
-    return (batch.reshape(-1, 3) @ np.asarray(matrix, dtype=np.float64)).reshape(batch.shape)
-
-
 def matmul3(a: FloatArray, b: FloatArray, out: FloatArray | None = None) -> FloatArray:
     """``a @ b`` for stacks of small matrices, (..., m, n) @ (..., n, k), as n broadcast products.
 
@@ -227,6 +220,70 @@ def matmul3(a: FloatArray, b: FloatArray, out: FloatArray | None = None) -> Floa
         np.multiply(a[..., :, i, None], b[..., None, i, :], out=term)
         out += term
     return out
+
+
+def matmul_components(a: FloatArray, b: FloatArray, out: FloatArray | None = None) -> FloatArray:
+    """``a @ b`` for stacks laid out component first: ``a`` (m, n, ...) and ``b`` (n, ...), each
+    component's frames side by side; out[i, ...] = sum over j of a[i, j, ...] * b[j, ...]. With ``b``
+    (n, k, frames) it is the matrix product, with ``b`` (n, frames) the product with vectors.
+
+    Each term is one elementwise product over whole rows of frames: several times faster than
+    :func:`matmul3` on (frames, 3, 3) stacks, whose inner loops run over 3 numbers at a time.
+    ``out`` must not overlap ``a`` or ``b``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape[1] != b.shape[0]:
+        raise ValueError(f"cannot multiply ({a.shape[0]}, {a.shape[1]}, ...) by ({b.shape[0]}, ...)")
+    shape = (a.shape[0],) + np.broadcast_shapes(a.shape[2:], b.shape[1:])
+    out = np.empty(shape) if out is None else out
+    term = np.empty(shape[1:])
+    for i in range(a.shape[0]):
+        np.multiply(a[i, 0], b[0], out=out[i])
+        for j in range(1, a.shape[1]):
+            np.multiply(a[i, j], b[j], out=term)
+            out[i] += term
+    return out
+
+
+def quaternion_to_matrix_components(w: FloatArray, x: FloatArray, y: FloatArray, z: FloatArray) -> FloatArray:
+    """:func:`quaternion_to_matrix` of quaternions given as four component rows (frames,), normalised
+    here -> (3, 3, frames)."""
+    size = np.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / size, x / size, y / size, z / size
+    out = np.empty((3, 3) + np.shape(w))
+    out[0, 0] = 1 - 2 * (y * y + z * z)
+    out[0, 1] = 2 * (x * y - w * z)
+    out[0, 2] = 2 * (x * z + w * y)
+    out[1, 0] = 2 * (x * y + w * z)
+    out[1, 1] = 1 - 2 * (x * x + z * z)
+    out[1, 2] = 2 * (y * z - w * x)
+    out[2, 0] = 2 * (x * z - w * y)
+    out[2, 1] = 2 * (y * z + w * x)
+    out[2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+def rotation_between_components(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatArray:
+    """:func:`rotation_between` of (3, frames) vectors laid out component first -> (3, 3, frames)."""
+    a = np.asarray(from_vectors, dtype=np.float64)
+    b = np.asarray(to_vectors, dtype=np.float64)
+    na, nb = np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), np.sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2])
+    valid = (na > 1e-12) & (nb > 1e-12)
+    a = a / np.where(na > 1e-12, na, 1.0)
+    b = b / np.where(nb > 1e-12, nb, 1.0)
+    cross = np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    w = 1.0 + (a[0] * b[0] + a[1] * b[1] + a[2] * b[2])  # quaternion (1 + dot, cross): the half-way rotation
+    opposite = w < 1e-10
+    if np.any(opposite):  # about a perpendicular axis, as rotation_between picks it
+        helper = np.where(np.abs(a[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]), np.array([[0.0], [1.0], [0.0]]))
+        perp = np.cross(a.T, helper.T).T
+        with np.errstate(invalid="ignore"):  # zero vectors beside the opposite ones: those stay the identity
+            perp /= np.linalg.norm(perp, axis=0, keepdims=True)
+        cross = np.where(opposite, perp, cross)
+        w = np.where(opposite, 0.0, w)
+    one = ~valid
+    return quaternion_to_matrix_components(
+        np.where(one, 1.0, w), np.where(one, 0.0, cross[0]), np.where(one, 0.0, cross[1]), np.where(one, 0.0, cross[2])
+    )
 
 
 def rotation_between(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatArray:
@@ -249,7 +306,8 @@ def rotation_between(from_vectors: FloatArray, to_vectors: FloatArray) -> FloatA
     if np.any(opposite):
         helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
         perp = np.cross(a, helper)
-        perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
+        with np.errstate(invalid="ignore"):  # zero vectors beside the opposite ones: those stay the identity
+            perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
         cross = np.where(opposite[..., None], perp, cross)
         w = np.where(opposite, 0.0, w)
     q = np.concatenate([w[..., None], cross], axis=-1)

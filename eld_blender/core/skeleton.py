@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from .rotations import euler_to_matrix, matmul3, times_fixed
+from .rotations import euler_to_matrix, matmul_components
 
 
 @dataclass(frozen=True)
@@ -134,42 +134,32 @@ def forward_kinematics(
     Vectorised over frames; loops over joints in hierarchy order only.
     """
     n_frames, n_joints = rotations.shape[:2]
-    # Joint-major working copies: each joint's frames lie together in memory, so the per-joint
-    # products below read and write contiguous blocks. The results are returned as (frames,
-    # joints, ...) views of them, whose per-joint slices stay contiguous for the solver.
-    local_rot = np.empty((n_joints, n_frames, 3, 3))
-    if joints is None:
-        local_rot[...] = np.swapaxes(rotations, 0, 1)
-    else:
-        for j in np.flatnonzero(joints):  # loops over joints: only those placed (a rig's fingers are not)
-            local_rot[j] = rotations[:, j]
-    positions = np.empty((n_joints, n_frames, 3))
-    world_rot = np.empty((n_joints, n_frames, 3, 3))
-    top_rot = np.eye(3) if root_matrix is None else np.asarray(root_matrix)[:3, :3]
-    top_pos = np.zeros(3) if root_matrix is None else np.asarray(root_matrix)[:3, 3]
+    # Component-major working arrays: a joint's rotations are (3, 3, frames) and its position (3,
+    # frames), each component's frames side by side, so that the per-joint products are a few long
+    # elementwise loops (rotations.matmul_components). The results are (frames, joints, ...) views.
+    positions = np.empty((n_joints, 3, n_frames))
+    world_rot = np.empty((n_joints, 3, 3, n_frames))
+    top = np.eye(4) if root_matrix is None else np.asarray(root_matrix, dtype=np.float64)
     if joints is not None:
         positions[~joints], world_rot[~joints] = np.nan, np.nan
     for j in range(n_joints) if joints is None else np.flatnonzero(joints):
         p = skeleton.parents[j]
-        if p < 0:
-            parent_rot = np.broadcast_to(top_rot, (n_frames, 3, 3))
-            parent_pos = np.broadcast_to(top_pos, (n_frames, 3))
-        else:
-            parent_rot, parent_pos = world_rot[p], positions[p]
-        frame_rot = times_fixed(parent_rot, skeleton.rest_rotations[j])
-        if translations is None:
-            local = np.broadcast_to(skeleton.offsets[j], (n_frames, 3))
-        else:
-            local = skeleton.offsets[j] + translations[:, j] @ skeleton.rest_rotations[j].T
-        positions[j] = parent_pos + np.einsum("fij,fj->fi", parent_rot, local)
-        matmul3(frame_rot, local_rot[j], out=world_rot[j])
-    return np.swapaxes(positions, 0, 1), np.swapaxes(world_rot, 0, 1)
+        rest = skeleton.rest_rotations[j]
+        parent_rot = top[:3, :3, None] if p < 0 else world_rot[p]
+        parent_pos = top[:3, 3, None] if p < 0 else positions[p]
+        local = skeleton.offsets[j][:, None]
+        if translations is not None:
+            local = local + rest @ np.asarray(translations[:, j], dtype=np.float64).T
+        positions[j] = parent_pos + matmul_components(parent_rot, local)
+        own = np.ascontiguousarray(np.transpose(rotations[:, j], (1, 2, 0)), dtype=np.float64)
+        matmul_components(matmul_components(parent_rot, rest[:, :, None]), own, out=world_rot[j])
+    return np.transpose(positions, (2, 0, 1)), np.transpose(world_rot, (3, 0, 1, 2))
 
 
 def motion_positions(motion: Motion) -> npt.NDArray[np.float64]:
     """World joint positions of a take, (frames, joints, 3) in cm."""
     translations, rotations = local_transforms(motion)
-    return forward_kinematics(motion.skeleton, rotations, translations)[0]
+    return np.ascontiguousarray(forward_kinematics(motion.skeleton, rotations, translations)[0])
 
 
 def tail_positions(skeleton: Skeleton, positions: npt.NDArray, world_rotations: npt.NDArray) -> npt.NDArray:

@@ -8,6 +8,8 @@ from eld_blender.core.cmu import CMU_LEAD_IN_FRAMES, take_model_positions
 from eld_blender.core.corruption import add_jitter_cm
 from eld_blender.core.geometry import (
     KNEE_TURN_HELD_S,
+    WELL_POSED,
+    least_squares_rotation,
     mode_to_rotations,
     place_lost_knees,
     place_unseen_knees,
@@ -333,3 +335,37 @@ def test_a_knee_never_seen_is_put_where_its_bones_reach_bent_the_way_the_body_fa
     gap = truth.copy()
     gap[100:160, knee] = np.nan  # seen elsewhere: its gap is the fill's to bridge, not this
     assert np.array_equal(place_unseen_knees(gap, rest), gap, equal_nan=True)
+
+
+def _kabsch(have, want):
+    """The least-squares rotation by SVD (reflections excluded), and the singular values, per frame."""
+    covariance = np.einsum("tfa,tfb->fab", have, want)
+    u, singular, vt = np.linalg.svd(covariance)
+    flip = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
+    v = np.swapaxes(vt, 1, 2) * np.stack([np.ones_like(flip), np.ones_like(flip), flip], axis=-1)[:, None]
+    return v @ np.swapaxes(u, 1, 2), singular
+
+
+def test_least_squares_rotation_is_kabschs_rotation_where_it_is_well_posed():
+    """Horn's method as the solver runs it gives Kabsch's SVD rotation (to rounding) for 2 and 3
+    targets, noisy or not, a reflected set included (the best rotation, not the mirror), and says
+    which frames are well posed as the singular values do."""
+    rng = np.random.default_rng(3)
+    frames = 2000
+    turns = euler_to_matrix(rng.uniform(-np.pi, np.pi, (frames, 3)), "XYZ")
+    for targets in (2, 3):
+        have = rng.normal(size=(targets, frames, 3)) * 20.0
+        want = np.einsum("fij,tfj->tfi", turns, have) + rng.normal(size=have.shape) * rng.uniform(0, 5, (1, frames, 1))
+        want[:, :100] *= -1.0  # mirrored: the best proper rotation is still asked for
+        have[:, 100:150] = have[:1, 100:150] * rng.uniform(0.5, 2.0, (targets, 50, 1))  # on one line: not well posed
+        want[:, 150:160] = have[:, 150:160] = 0.0  # nothing: not well posed
+        expected, singular = _kabsch(have, want)
+        rotation, well_posed = least_squares_rotation(np.transpose(have, (0, 2, 1)), np.transpose(want, (0, 2, 1)))
+        rotation = np.transpose(rotation, (2, 0, 1))
+        assert np.array_equal(well_posed, singular[:, 1] > WELL_POSED * np.maximum(singular[:, 0], 1e-12))
+        assert not well_posed[100:160].any() and well_posed[160:].mean() > 0.9
+        np.testing.assert_allclose(rotation[well_posed], expected[well_posed], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(
+            rotation @ np.swapaxes(rotation, 1, 2), np.broadcast_to(np.eye(3), rotation.shape), atol=1e-12
+        )
+        np.testing.assert_allclose(np.linalg.det(rotation), 1.0, atol=1e-12)

@@ -10,10 +10,12 @@ from eld_blender.core.rotations import (
     euler_to_matrix,
     lengths,
     matmul3,
+    matmul_components,
     matrix_to_euler,
     matrix_to_quaternion,
     quaternion_to_matrix,
     rotation_between,
+    rotation_between_components,
     squared_lengths,
 )
 
@@ -100,6 +102,45 @@ def test_matmul3_is_the_stacked_product_for_every_shape_the_solver_uses():
     np.testing.assert_allclose(out, a @ b.astype(np.float64).astype(np.float32), rtol=0, atol=1e-6)
     with pytest.raises(ValueError, match="cannot multiply"):
         matmul3(points, b)
+
+
+def test_matmul_components_is_the_stacked_product_laid_out_component_first():
+    """(3, 3, frames) @ (3, 3, frames), @ (3, k, frames), @ (3, frames) vectors, a fixed matrix
+    broadcast on either side, and into ``out``: numpy's product of the (frames, 3, 3) stacks."""
+    frames = 1000
+    a, b = RNG.normal(size=(frames, 3, 3)), RNG.normal(size=(frames, 3, 3))
+    first = np.transpose(a, (1, 2, 0))  # a view: the products read strided rows as well
+    np.testing.assert_allclose(
+        np.transpose(matmul_components(first, np.transpose(b, (1, 2, 0))), (2, 0, 1)), a @ b, rtol=0, atol=1e-12
+    )
+    points = RNG.normal(size=(frames, 3, 4))
+    np.testing.assert_allclose(
+        np.transpose(matmul_components(first, np.transpose(points, (1, 2, 0))), (2, 0, 1)), a @ points, atol=1e-12
+    )
+    vectors = RNG.normal(size=(frames, 3))
+    np.testing.assert_allclose(matmul_components(first, vectors.T).T, np.einsum("fij,fj->fi", a, vectors), atol=1e-12)
+    fixed = RNG.normal(size=(3, 3))
+    np.testing.assert_allclose(
+        np.transpose(matmul_components(first, fixed[:, :, None]), (2, 0, 1)), a @ fixed, rtol=0, atol=1e-12
+    )
+    np.testing.assert_allclose(
+        np.transpose(matmul_components(fixed[:, :, None], first), (2, 0, 1)), fixed @ a, rtol=0, atol=1e-12
+    )
+    out = np.empty((3, 3, frames))
+    assert matmul_components(first, np.transpose(b, (1, 2, 0)), out=out) is out
+    with pytest.raises(ValueError, match="cannot multiply"):
+        matmul_components(first, vectors[:, :2].T)
+
+
+def test_rotation_between_laid_out_component_first_is_rotation_between():
+    """The solver's component-first copy gives the same rotations, opposite and zero vectors included."""
+    a, b = RNG.normal(size=(2, 200, 3))
+    a[:3], b[3:6] = 0.0, 0.0  # zero length: the identity
+    b[6:9] = -2.0 * a[6:9]  # opposite: about a perpendicular axis
+    a[9], b[9] = [0.95, 0.1, 0.0], [-0.95, -0.1, 0.0]  # opposite, the other helper axis
+    np.testing.assert_allclose(
+        np.transpose(rotation_between_components(a.T, b.T), (2, 0, 1)), rotation_between(a, b), rtol=0, atol=1e-12
+    )
 
 
 def test_the_component_wise_vector_helpers_give_numpys_numbers():
