@@ -19,7 +19,7 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 
-from .core.blocks import frame_blocks, map_blocks
+from .core.blocks import frame_blocks
 from .core.detect import correction_gate, jitter_cm, jitter_gate
 from .core.feet import hold_feet
 from .core.geometry import place_lost_knees, project_bone_lengths
@@ -169,10 +169,9 @@ class Denoiser:
             return cleaned
         rest, projected = np.asarray(rest_lengths_cm), np.empty_like(cleaned)
 
-        def project(block: slice) -> None:  # frames are independent: blocks side by side
+        # in blocks, one after another: short loops over whole rows that a second thread only slows
+        for block in frame_blocks(len(cleaned)):
             projected[block] = project_bone_lengths(cleaned[block], rest, free=guessed[block])
-
-        map_blocks(project, frame_blocks(len(cleaned), self.threads), self.threads)
         return place_lost_knees(projected, guessed, rest, self.settings.fps if fps is None else fps)
 
 

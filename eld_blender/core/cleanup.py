@@ -67,6 +67,11 @@ def model_joint_positions(
     return _model_joints_and_pose(skeleton, rotations, translations, joint_map, root_matrix)[0]
 
 
+#: Most frames in one block of the pose stages (forward kinematics and the solve): their per-bone
+#: loops cost the same per block whatever its length, and two blocks of 5,000 frames side by side
+#: solve a 10,000-frame take a third faster than four of 2,500 (docs/RESULTS.md, "Speed").
+POSE_BLOCK_FRAMES = 8192
+
 #: Takes up to this many frames keep their armature-space pose from the first pass for the solve
 #: (saves a second forward kinematics); longer ones recompute it per block, to bound memory.
 POSE_CACHE_FRAMES = 20_000
@@ -311,7 +316,7 @@ def clean_take(
     fps = _check(len(rotations), joint_map, options, fps)
     frame_of = partial(scene_frame, first_frame, frame_step)
     stage = StageTimer(progress)
-    blocks = frame_blocks(len(rotations), options.threads)
+    blocks = frame_blocks(len(rotations), options.threads, most=POSE_BLOCK_FRAMES)
     found = _detect(skeleton, rotations, translations, joint_map, denoiser, options, root_matrix, missing_keys,
                     blocks, frame_of, fps)  # fmt: skip
     stage("detect")
