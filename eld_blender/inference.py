@@ -27,6 +27,7 @@ from .core.jointset import MODEL_JOINTS
 from .core.normalize import body_scale
 from .core.options import SHIPPED_MODELS
 from .core.pipeline import PipelineSettings, denoise_positions, fill_missing
+from .core.rotations import finite_points
 
 MODELS_DIR = os.path.join(os.path.dirname(__file__), "models")
 INPUT_NAME, OUTPUT_NAME = "motion", "denoised"
@@ -148,7 +149,7 @@ class Denoiser:
     def _prepared(joint_positions, missing_mask) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
         """(positions as float64, (frames, 22) the joints the model guesses: missing or not finite)."""
         positions = np.asarray(joint_positions, dtype=np.float64)
-        return positions, np.asarray(missing_mask, dtype=bool) | ~np.all(np.isfinite(positions), axis=-1)
+        return positions, np.asarray(missing_mask, dtype=bool) | ~finite_points(positions)
 
     def _model_positions(self, positions, missing_mask, rest_lengths_cm, fps) -> npt.NDArray[np.float64]:
         scale = self.body_scale(rest_lengths_cm)

@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from .jointset import MODEL_JOINTS
+from .rotations import finite_points
 
 #: foot -> (ankle, toe) model joints
 FOOT_POINTS: dict[str, tuple[int, int]] = {
@@ -98,13 +99,13 @@ def drop_short_spans(on: npt.NDArray[np.bool_], min_frames: int) -> npt.NDArray[
 
 def point_floor_cm(track: npt.NDArray, settings: ContactSettings = CONTACTS) -> float:
     """The height a foot point rests at in a (frames, 3) track: a low percentile of its height."""
-    seen = track[np.all(np.isfinite(track), axis=-1), UP]
+    seen = track[finite_points(track), UP]
     return float(np.percentile(seen, settings.floor_percentile)) if len(seen) else float("nan")
 
 
 def point_contacts(track: npt.NDArray, fps: float, settings: ContactSettings = CONTACTS) -> npt.NDArray[np.bool_]:
     """(frames,) contact frames of one foot point's (frames, 3) track in cm, Y up."""
-    finite = np.all(np.isfinite(track), axis=-1)
+    finite = finite_points(track)
     if finite.sum() < 2:
         return np.zeros(len(track), dtype=bool)
     height = track[:, UP] - point_floor_cm(track, settings)

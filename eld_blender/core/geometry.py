@@ -21,6 +21,7 @@ from .feet import two_bone_ik
 from .jointset import LIMBS, MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT, ResolvedJointMap
 from .rotations import (
     euler_to_matrix,
+    finite_points,
     lengths,
     matmul_components,
     matrix_to_euler,
@@ -76,7 +77,7 @@ def project_bone_lengths(
     source = np.ascontiguousarray(np.transpose(joint_positions, (1, 2, 0)), dtype=np.float64)
     bones = [j for j in range(source.shape[0]) if parents[j] >= 0 and np.isfinite(rest_lengths[j])]
     if sweeps > 0 and bones:
-        finite = np.all(np.isfinite(source), axis=1)  # (joints, frames)
+        finite = np.isfinite(source[:, 0]) & np.isfinite(source[:, 1]) & np.isfinite(source[:, 2])  # (joints, frames)
         lost = ~finite
         np.copyto(source, 0.0, where=lost[:, None])  # while relaxing: bones touching a NaN joint are left out
         share = np.full(finite.shape, SEEN_SHARE)
@@ -120,7 +121,7 @@ def place_unseen_knees(joint_positions: npt.NDArray, lengths: npt.NDArray) -> np
     unknown, stay NaN. A knee seen in some frame is left as it is (a gap in it is the fill's). A
     leg stretched beyond its two bones keeps the knee on the straight line. Vectorised over frames."""
     out = np.array(joint_positions, dtype=np.float64)
-    finite = np.all(np.isfinite(out), axis=-1)
+    finite = finite_points(out)
     facing = None
     for hip, knee, ankle in KNEE_CHAINS:
         if finite[:, knee].any():
@@ -156,7 +157,7 @@ def place_lost_knees(
     knees"); so does one whose hip and ankle are further apart than the two bones reach (not after
     rest lengths). Vectorised over frames."""
     out = np.array(joint_positions, dtype=np.float64)
-    lost = np.asarray(lost, dtype=bool) | ~np.all(np.isfinite(out), axis=-1)
+    lost = np.asarray(lost, dtype=bool) | ~finite_points(out)
     facing = None
     for hip, knee, ankle in KNEE_CHAINS:
         gone = lost[:, knee] & ~lost[:, hip] & ~lost[:, ankle]
@@ -356,7 +357,8 @@ def _aim(current: npt.NDArray, wanted: npt.NDArray) -> npt.NDArray:
     its twist. Targets that are NaN in a frame are ignored there; with none valid, identity.
     """
     squared = current[:, 0] * current[:, 0] + current[:, 1] * current[:, 1] + current[:, 2] * current[:, 2]
-    valid = np.all(np.isfinite(wanted), axis=1) & (np.sqrt(squared) > 1e-9)  # (targets, frames)
+    finite = np.isfinite(wanted[:, 0]) & np.isfinite(wanted[:, 1]) & np.isfinite(wanted[:, 2])
+    valid = finite & (np.sqrt(squared) > 1e-9)  # (targets, frames)
     have = np.where(valid[:, None], current, 0.0)
     want = np.where(valid[:, None], wanted, 0.0)
     swing = rotation_between_components(have.sum(axis=0), want.sum(axis=0))  # identity where nothing is valid

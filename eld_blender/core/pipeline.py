@@ -35,6 +35,7 @@ from .geometry import place_unseen_knees
 from .jointset import MODEL_JOINTS, MODEL_PARENTS, ROOT_JOINT
 from .normalize import DEFAULT_COORDINATE_SCALE_CM, ModelSpace
 from .rates import UPSAMPLE_BELOW_FPS, rate_channel, upsample_by
+from .rotations import finite_points
 from .windowing import blend_windows, split_windows
 
 LEFT_HIP = MODEL_JOINTS.index("lThigh")
@@ -92,13 +93,17 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
     seen in no frame stays NaN."""
     if mode not in FILL_MODES:
         raise ValueError(f"fill must be one of {FILL_MODES}, not {mode!r}")
-    out = np.array(joint_positions, dtype=np.float64, copy=True)
-    out[missing_mask] = np.nan
-    joints = range(out.shape[1]) if mode != "zero" else [ROOT_JOINT]
-    frames = np.arange(len(out))
-    usable = ~missing_mask & np.all(np.isfinite(out), axis=-1)  # (frames, joints)
+    # joint-major (joints, frames, 3): each joint's frames contiguous
+    out = np.ascontiguousarray(np.swapaxes(joint_positions, 0, 1), dtype=np.float64)
+    if out is joint_positions or np.shares_memory(out, joint_positions):
+        out = out.copy()
+    unseen = np.swapaxes(np.asarray(missing_mask, dtype=bool), 0, 1)
+    out[unseen] = np.nan
+    joints = range(out.shape[0]) if mode != "zero" else [ROOT_JOINT]
+    frames = np.arange(out.shape[1])
+    usable = ~unseen & finite_points(out)  # (joints, frames)
     for j in joints:  # loops over joints (parents before children), vectorised over frames
-        known = usable[:, j]
+        known = usable[j]
         if known.all():
             continue
         if not known.any():
@@ -106,12 +111,12 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
                 raise ValueError("the root joint is missing in every frame")
             continue
         parent = int(MODEL_PARENTS[j]) if mode == "chain" and j != ROOT_JOINT else -1
-        if parent >= 0 and np.isfinite(out[:, parent]).all():
-            out[:, j] = turned_between(out[:, j] - out[:, parent], known) + out[:, parent]
+        if parent >= 0 and np.isfinite(out[parent]).all():
+            out[j] = turned_between(out[j] - out[parent], known) + out[parent]
             continue
         for axis in range(3):
-            out[:, j, axis] = np.interp(frames, frames[known], out[known, j, axis])
-    return out
+            out[j, :, axis] = np.interp(frames, frames[known], out[j, known, axis])
+    return np.ascontiguousarray(np.swapaxes(out, 0, 1))
 
 
 def turned_between(offsets: npt.NDArray, known: npt.NDArray[np.bool_]) -> npt.NDArray[np.float64]:
@@ -145,7 +150,7 @@ def turned_between(offsets: npt.NDArray, known: npt.NDArray[np.bool_]) -> npt.ND
 def heading_yaw(joint_positions: npt.NDArray) -> float:
     """Yaw (radians, about +Y) that turns the mean hip line's normal onto +Z."""
     across_frames = joint_positions[:, LEFT_HIP] - joint_positions[:, RIGHT_HIP]
-    seen = np.all(np.isfinite(across_frames), axis=-1)
+    seen = finite_points(across_frames)
     if not seen.any():
         return 0.0
     return _yaw_of(across_frames[seen].mean(axis=0))
@@ -197,7 +202,7 @@ def window_inputs(
     fps: float | None = None,  # the take's rate (None: the model's own)
 ) -> tuple[npt.NDArray[np.float32], WindowFrames]:
     """Model inputs (windows, window, channels) float32, and the frames to undo them with."""
-    missing = missing_mask | ~np.all(np.isfinite(joint_positions), axis=-1)
+    missing = missing_mask | ~finite_points(joint_positions)
     filled = fill_missing(joint_positions, missing, settings.fill)
     if settings.knee_prior and settings.reference_bone_lengths_cm:
         filled = place_unseen_knees(filled, body_scale * np.asarray(settings.reference_bone_lengths_cm))
@@ -298,7 +303,7 @@ def upsample(
     """The take at ``factor`` times its rate, (1 + (frames - 1) * factor, joints, 3): its own frames
     every ``factor``-th, those between by Catmull-Rom over the gap-filled take; a frame between two
     is missing where either of them is (NaN)."""
-    missing = missing_mask | ~np.all(np.isfinite(joint_positions), axis=-1)
+    missing = missing_mask | ~finite_points(joint_positions)
     filled = fill_missing(joint_positions, missing, "interpolate")
     filled = np.where(np.isfinite(filled), filled, 0.0)  # a joint never seen: missing throughout
     t = np.arange((len(filled) - 1) * factor + 1) / factor

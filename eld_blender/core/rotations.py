@@ -196,6 +196,13 @@ def squared_lengths(vectors: FloatArray) -> FloatArray:
     return x * x + y * y + z * z
 
 
+def finite_points(vectors: FloatArray) -> npt.NDArray[np.bool_]:
+    """(..., 3) -> (...) where all three components are finite, component by component (numpy's
+    reduction over an axis of 3 is an order of magnitude slower)."""
+    vectors = np.asarray(vectors)
+    return np.isfinite(vectors[..., 0]) & np.isfinite(vectors[..., 1]) & np.isfinite(vectors[..., 2])
+
+
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     """``np.cross`` of (..., 3) stacks, component by component (the same numbers, 2x faster)."""
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]

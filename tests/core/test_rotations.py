@@ -8,6 +8,7 @@ from eld_blender.core.rotations import (
     _cross,
     axis_rotation,
     euler_to_matrix,
+    finite_points,
     lengths,
     matmul3,
     matmul_components,
@@ -149,6 +150,8 @@ def test_the_component_wise_vector_helpers_give_numpys_numbers():
     a, b = RNG.normal(size=(2, 40, 7, 3)) * 30.0
     assert np.array_equal(_cross(a, b), np.cross(a, b))
     assert np.array_equal(squared_lengths(a), np.sum(a**2, axis=-1))
+    a[0, 1, 2], a[3, 4, 0], a[5, 6, 1] = np.nan, np.inf, -np.inf
+    assert np.array_equal(finite_points(a), np.all(np.isfinite(a), axis=-1)) and finite_points(a).sum() == 277
     np.testing.assert_allclose(lengths(a), np.linalg.norm(a, axis=-1), rtol=1e-15, atol=0)
     assert _cross(a[0, 0], b[0, 0]).shape == (3,) and squared_lengths(a[0, 0]).shape == ()
 
