@@ -70,7 +70,7 @@ def model_joint_positions(
 #: Most frames in one block of the pose stages (forward kinematics and the solve): their per-bone
 #: loops cost the same per block whatever its length, and two blocks of 5,000 frames side by side
 #: solve a 10,000-frame take a third faster than four of 2,500 (docs/RESULTS.md, "Speed").
-POSE_BLOCK_FRAMES = 8192
+POSE_BLOCK_FRAMES = 5120
 
 #: Takes up to this many frames keep their armature-space pose from the first pass for the solve
 #: (saves a second forward kinematics); longer ones recompute it per block, to bound memory.
