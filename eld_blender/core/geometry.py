@@ -73,8 +73,9 @@ def project_bone_lengths(
     fits between the seen hip and ankle, instead of the seen ankle being dragged after the guessed
     knee, which the exact pass alone does. ``sweeps=0`` is the exact pass alone. A joint sitting
     exactly on its parent, or missing (NaN), stays where it is and moves no neighbour."""
-    # component-major (joints, 3, frames): each bone's products run over whole rows of frames
-    source = np.ascontiguousarray(np.transpose(joint_positions, (1, 2, 0)), dtype=np.float64)
+    # component-major (joints, 3, frames): each bone's products run over whole rows of frames; a copy
+    # always (it is relaxed in place), even where the transposed input is already contiguous
+    source = np.array(np.transpose(joint_positions, (1, 2, 0)), dtype=np.float64, order="C")
     bones = [j for j in range(source.shape[0]) if parents[j] >= 0 and np.isfinite(rest_lengths[j])]
     if sweeps > 0 and bones:
         finite = np.isfinite(source[:, 0]) & np.isfinite(source[:, 1]) & np.isfinite(source[:, 2])  # (joints, frames)

@@ -216,6 +216,18 @@ def test_a_lost_knee_is_fitted_between_the_seen_hip_and_ankle(cmu_dir):
     assert np.abs(fitted[:, others] - truth[:, others]).max() < 0.02  # the rest of the body all but untouched
 
 
+def test_projection_leaves_its_input_as_it_was():
+    """A one-frame take, and one laid out as forward kinematics returns it (frames innermost), come
+    back projected without the projection writing into the caller's array."""
+    rng = np.random.default_rng(0)
+    rest = np.full(22, 10.0)
+    for take in (rng.normal(size=(1, 22, 3)) * 30.0, np.transpose(rng.normal(size=(22, 3, 50)) * 30.0, (2, 0, 1))):
+        before = take.copy()
+        projected = project_bone_lengths(take, rest)
+        assert np.array_equal(take, before)
+        np.testing.assert_allclose(bone_lengths(projected)[:, 1:], 10.0, rtol=1e-9)
+
+
 def test_relaxation_leaves_nan_joints_alone():
     positions = np.random.default_rng(2).normal(size=(50, 22, 3)) * 20
     positions[7, 5] = np.nan
