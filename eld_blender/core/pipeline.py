@@ -93,10 +93,8 @@ def fill_missing(joint_positions: npt.NDArray, missing_mask: npt.NDArray[np.bool
     seen in no frame stays NaN."""
     if mode not in FILL_MODES:
         raise ValueError(f"fill must be one of {FILL_MODES}, not {mode!r}")
-    # joint-major (joints, frames, 3): each joint's frames contiguous
-    out = np.ascontiguousarray(np.swapaxes(joint_positions, 0, 1), dtype=np.float64)
-    if out is joint_positions or np.shares_memory(out, joint_positions):
-        out = out.copy()
+    # a joint-major copy (joints, frames, 3): each joint's frames contiguous
+    out = np.array(np.swapaxes(joint_positions, 0, 1), dtype=np.float64, order="C")
     unseen = np.swapaxes(np.asarray(missing_mask, dtype=bool), 0, 1)
     out[unseen] = np.nan
     joints = range(out.shape[0]) if mode != "zero" else [ROOT_JOINT]
